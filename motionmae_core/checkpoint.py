@@ -29,7 +29,7 @@ from .model.phase import PeriodicAutoencoder
 from .skeleton import Skeleton
 
 FORMAT = "motionmae-checkpoint"
-VERSION = 1
+VERSION = 2  # 2: hidden tokens embed the first guess, the decoder corrects it
 
 
 class CheckpointError(ValueError):

@@ -505,10 +505,9 @@ def validate_model(
         windows = root.shape[0]
         for name, value in model.losses(root, quaternions, stage_known[part], phase_model).items():
             add(f"validation_{name}", value, windows)
-        rotation_6d, target = model.motion_features(root, quaternions)
         for transition in VALIDATION_TRANSITIONS:
             known = _inbetweening_known(windows, frames, joints, transition).to(device)
-            output = model(root, rotation_6d, target, known)
+            output, _, target = model.reconstruct(root, quaternions, known)
             matrices = rotations_torch.rotation_6d_to_matrix(output.rotation_6d)
             _, positions = forward_kinematics(matrices, output.root_positions, model.parents, model.offsets)
             transition_frames = slice(masking.CONTEXT_FRAMES, masking.CONTEXT_FRAMES + transition)

@@ -60,7 +60,7 @@ def test_round_trip_gives_identical_outputs(saved):
 def test_checkpoint_holds_only_plain_data_with_metadata(saved):
     path, _, _ = saved
     checkpoint = torch.load(path, weights_only=True)
-    assert checkpoint["format"] == FORMAT and checkpoint["version"] == 1
+    assert checkpoint["format"] == FORMAT and checkpoint["version"] == 2
     assert checkpoint["training"]["stage"] == "finetune" and checkpoint["training"]["step"] == 7
     assert checkpoint["skeleton"]["names"][0] == "joint0"
     assert set(checkpoint["statistics"]) == {"features", "phase"}

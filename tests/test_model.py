@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from motionmae_core import rotations_torch
-from motionmae_core.model import MotionMAE, PeriodicAutoencoder, masking, model_config
+from motionmae_core import baselines, framing, rotations_torch
+from motionmae_core.model import MotionMAE, PeriodicAutoencoder, masking, model_config, preparation
 from motionmae_core.model.config import DECODERS, ModelConfig, PhaseConfig
 from motionmae_core.model.motionmae import FeatureStatistics
 from motionmae_core.model.phase import motion_curves
@@ -47,6 +47,11 @@ def make_model(decoder: str = "K+P", **changes) -> tuple[MotionMAE, PeriodicAuto
     root, quaternions = smooth_motion(8, config.window_length)
     rotation_6d, positions = model.motion_features(root, quaternions)
     model.set_statistics(FeatureStatistics.of([(positions, rotation_6d)]))
+    # untrained, the decoder's last layers are zero and the model returns its first guess; tests
+    # that compare computations need every layer to do something
+    with torch.no_grad():
+        for parameter in model.parameters():
+            parameter.add_(0.02 * torch.randn(parameter.shape))
     phase_model = PeriodicAutoencoder(skeleton.num_joints, config.phase).requires_grad_(False)
     return model, phase_model
 
@@ -172,18 +177,56 @@ def test_config_validates_and_round_trips():
         model_config("huge")
 
 
-def test_hidden_values_are_never_read():
+def test_hidden_ground_truth_never_reaches_the_model():
+    """The first guess and the canonical frame come from the keys alone: the ground truth at hidden
+    tokens is only ever a target."""
     model, _ = make_model("K")
     root, quaternions = smooth_motion(2)
-    known = masking.inbetweening_mask(2, FRAMES, 21)
-    rotation_6d, positions = model.motion_features(root, quaternions)
-    noisy_root = torch.where(known[..., :1], root, torch.randn_like(root) * 100)
-    noisy_6d = torch.where(known[..., None], rotation_6d, torch.randn_like(rotation_6d))
-    noisy_positions = torch.where(known[..., None], positions, torch.randn_like(positions) * 100)
-    clean = model(root, rotation_6d, positions, known)
-    noisy = model(noisy_root, noisy_6d, noisy_positions, known)
+    known = masking.finetune_mask(2, FRAMES, 21, generator=torch.Generator().manual_seed(4))
+    other_root, other_quaternions = smooth_motion(2, seed=9)
+    noisy_root = torch.where(known[..., :1], root, other_root + 50)
+    noisy_quaternions = torch.where(known[..., None], quaternions, other_quaternions)
+    clean, clean_6d, _ = model.reconstruct(root, quaternions, known)
+    noisy, noisy_6d, _ = model.reconstruct(noisy_root, noisy_quaternions, known)
     assert torch.equal(clean.rotation_6d, noisy.rotation_6d)
     assert torch.equal(clean.root_positions, noisy.root_positions)
+    assert not torch.allclose(clean_6d, noisy_6d)  # the targets did differ
+
+
+def test_an_untrained_model_returns_its_first_guess():
+    torch.manual_seed(0)
+    model = MotionMAE(model_config("tiny", decoder="K"), make_skeleton())
+    root, quaternions = smooth_motion(2)
+    known = masking.inbetweening_mask(2, FRAMES, 21, generator=torch.Generator().manual_seed(5))
+    (guess_root, guess_quaternions), _ = model.prepare(root, quaternions, known)
+    output = model(guess_root, *model.motion_features(guess_root, guess_quaternions), known)
+    guess_6d = rotations_torch.quaternion_to_rotation_6d(guess_quaternions)
+    assert torch.allclose(output.rotation_6d, guess_6d, atol=1e-6)
+    assert torch.allclose(output.root_positions, guess_root, atol=1e-5)
+
+
+def test_training_prepares_windows_as_the_engine_does():
+    """preparation (torch, training) == baselines + framing (numpy, the engine), also for partial keys."""
+    root, quaternions = smooth_motion(3)
+    known = masking.keyframe_mask(3, FRAMES, 21, generator=torch.Generator().manual_seed(6))
+    known[0, :, 3] = False  # a joint never keyed keeps what it has
+    guess_root, guess_quaternions = preparation.interpolate_between_keys(root.double(), quaternions.double(), known)
+    expected_root, expected_quaternions = baselines.interpolate_between_keys(
+        root.double().numpy(), quaternions.double().numpy(), known.numpy()
+    )
+    assert np.allclose(guess_root.numpy(), expected_root, atol=1e-9)
+    assert np.allclose(guess_quaternions.numpy(), expected_quaternions, atol=1e-9)
+
+    offset, turn = preparation.canonical_transform(guess_root, guess_quaternions[:, :, 0], 9)
+    expected_offset, expected_turn = framing.canonical_transform(expected_root, expected_quaternions[..., 0, :], 9)
+    assert np.allclose(offset.numpy(), expected_offset) and np.allclose(turn.numpy(), expected_turn)
+    framed_root, framed_quaternions = preparation.apply_transform(guess_root, guess_quaternions, offset, turn)
+    expected_root, expected_root_rotations = framing.apply_transform(
+        expected_root, expected_quaternions[..., 0, :], expected_offset, expected_turn
+    )
+    assert np.allclose(framed_root.numpy(), expected_root, atol=1e-9)
+    assert np.allclose(framed_quaternions[:, :, 0].numpy(), expected_root_rotations, atol=1e-12)
+    assert torch.equal(framed_quaternions[:, :, 1:], guess_quaternions[:, :, 1:])
 
 
 def test_positions_fixed_needs_the_joint_and_all_its_ancestors():
@@ -277,7 +320,8 @@ def test_phase_module_decodes_its_periodic_curves_back_to_the_input_size():
 
 # ----- training signal -----
 def test_tiny_model_overfits_one_clip():
-    """Under fresh random masks every step, the loss on one clip falls tenfold within seconds."""
+    """Under fresh long-transition masks every step (where interpolation, the first guess, is far
+    off), the loss on one clip falls tenfold within seconds."""
     torch.set_num_threads(2)
     model, _ = make_model("K")
     root, quaternions = smooth_motion(1)
@@ -286,7 +330,7 @@ def test_tiny_model_overfits_one_clip():
     started = time.perf_counter()
     history = []
     for _ in range(800):
-        known = masking.random_mask(1, FRAMES, 21, generator=generator)
+        known = masking.inbetweening_mask(1, FRAMES, 21, (35, 45), generator=generator)
         total = sum(model.losses(root, quaternions, known).values())
         optimizer.zero_grad()
         total.backward()

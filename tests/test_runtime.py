@@ -268,7 +268,7 @@ def _changed(arrays, **changes):
 DAMAGES = {
     "wrong format": (lambda a: _changed(a, format=np.array("something-else")), "not a MotionMAE weights file"),
     "no format": (lambda a: _changed(a, format=None), "not a MotionMAE weights file"),
-    "newer version": (lambda a: _changed(a, version=np.array(2)), "version 2; this program reads version 1"),
+    "newer version": (lambda a: _changed(a, version=np.array(3)), "version 3; this program reads version 2"),
     "missing parameter": (
         lambda a: _changed(a, **{"parameters__blocks.0.mlp.0.weight": None}),
         "missing 1 arrays: parameters/blocks.0.mlp.0.weight",
@@ -357,6 +357,9 @@ def test_export_refuses_what_the_runtime_cannot_reproduce(tmp_path):
         export.runtime_arrays(model)
     model.norm.eps = layers.LAYER_NORM_EPS
 
+    with torch.no_grad():  # untrained, the decoder's output layers are zero and would hide any difference
+        for parameter in model.parameters():
+            parameter.add_(0.1 * torch.randn(parameter.shape))
     arrays = export.runtime_arrays(model)
     arrays["parameters/norm.bias"] = arrays["parameters/norm.bias"] + 0.5  # a runtime that computes otherwise
     with pytest.raises(ValueError, match="does not reproduce"):

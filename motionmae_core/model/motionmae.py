@@ -1,12 +1,21 @@
 """MotionMAE: a kinematics-and-phase-aware masked autoencoder for motion (METHOD.md).
 
 Every (frame, joint) of a window is a token: the joint's global position and
-local 6D rotation, normalised and embedded; hidden tokens are replaced by one
-learnable mask embedding; spatial (joint) and temporal (frame) embeddings are
-added. A spatial-temporal residual encoder (space-time attention blocks, each
+local 6D rotation, normalised and embedded; a learnable mask embedding marks
+the hidden tokens; spatial (joint) and temporal (frame) embeddings are added.
+A spatial-temporal residual encoder (space-time attention blocks, each
 followed by a prototype-residual block) mixes them, and a decoder turns every
 token back into a pose: a position block, an IK block and forward kinematics
 on the model's skeleton ("K"), or plain linear heads ("B").
+
+Our one departure from METHOD.md: a hidden token is not the mask embedding
+alone but the mask embedding added to the embedding of a first guess there,
+interpolation between the keys (what the engine already computes), and the
+decoder predicts corrections to that guess, starting from zero. A model
+trained for an hour on a CPU then starts at interpolation's quality and
+learns what interpolation misses, instead of first having to learn to
+interpolate (session 1: the plain form stayed worse than interpolation on
+short gaps and dense keys after 70 CPU minutes).
 
 The modules are deliberately plain so that a numpy runtime can re-implement
 inference from the weights by parameter name: Linear, LayerNorm (eps 1e-5),
@@ -30,8 +39,10 @@ from ..kinematics_torch import forward_kinematics
 from ..skeleton import Skeleton
 from .config import ModelConfig
 from .phase import PeriodicAutoencoder
+from .preparation import apply_transform, canonical_transform, interpolate_between_keys
 
 FEATURES_PER_TOKEN = 9  # global position (3) + local 6D rotation (6)
+REFERENCE_FRAME = 9  # where a window's facing is taken, as the engine does (engine.REFERENCE_FRAME)
 
 
 @dataclass
@@ -117,9 +128,18 @@ def feed_forward(width: int, hidden: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(width, hidden), gelu(), nn.Linear(hidden, width))
 
 
+def zero_output(layer: nn.Linear) -> nn.Linear:
+    """A layer that outputs zero until trained: the decoder's corrections to the first guess."""
+    nn.init.zeros_(layer.weight)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
 def three_layers(width: int, hidden: int, out: int) -> nn.Sequential:
     """The decoder's per-token blocks: three fully connected layers."""
-    return nn.Sequential(nn.Linear(width, hidden), gelu(), nn.Linear(hidden, hidden), gelu(), nn.Linear(hidden, out))
+    return nn.Sequential(
+        nn.Linear(width, hidden), gelu(), nn.Linear(hidden, hidden), gelu(), zero_output(nn.Linear(hidden, out))
+    )
 
 
 class SpaceTimeBlock(nn.Module):
@@ -217,8 +237,8 @@ class MotionMAE(nn.Module):
             # every token: its local 6D rotation; the root's token also gives the root position
             self.ik_block = three_layers(width + 3, width, 6 + 3)
         else:
-            self.position_head = nn.Linear(width, 3)
-            self.rotation_head = nn.Linear(width, 6)
+            self.position_head = zero_output(nn.Linear(width, 3))
+            self.rotation_head = zero_output(nn.Linear(width, 6))
 
     # ----- the engine's model protocol -----
     @property
@@ -229,7 +249,8 @@ class MotionMAE(nn.Module):
     def complete(self, root_positions, local_quaternions, known):
         """Fills a batch of windows in the canonical frame: root positions (B, T, 3), local
         quaternions (B, T, J, 4) and known (B, T, J) bool, numpy or torch, T <= window_length.
-        Returns (root_positions, local_quaternions) of the same kind, dtype and shape; known values
+        Where a value is not known it is the first guess the model corrects: interpolation
+        between keys (the engine's), put in the canonical frame with the rest. Returns (root_positions, local_quaternions) of the same kind, dtype and shape; known values
         (the root position where joint 0 is known) come back unchanged."""
         as_numpy = isinstance(root_positions, np.ndarray)
         root_in = torch.as_tensor(root_positions)
@@ -296,29 +317,32 @@ class MotionMAE(nn.Module):
         known: torch.Tensor,
     ) -> Reconstruction:
         """Root positions (B, T, 3), local 6D rotations (B, T, J, 6), global positions (B, T, J, 3)
-        and known (B, T, J) bool -> the reconstruction. Values at hidden tokens are never read."""
+        and known (B, T, J) bool -> the reconstruction. At hidden tokens the values are the first
+        guess that the decoder corrects (:meth:`prepare` makes it in training, the engine at
+        inference)."""
         frames = rotation_6d.shape[1]
-        features = torch.cat(
-            [self.normalise_positions(global_positions), (rotation_6d - self.rotation_mean) / self.rotation_std], -1
-        )
-        tokens = torch.where(known[..., None], self.token_embedding(features), self.mask_embedding)
+        given_positions = self.normalise_positions(global_positions)
+        given_6d = (rotation_6d - self.rotation_mean) / self.rotation_std
+        tokens = self.token_embedding(torch.cat([given_positions, given_6d], -1))
+        tokens = torch.where(known[..., None], tokens, tokens + self.mask_embedding)
         tokens = tokens + self.joint_embedding + self.frame_embedding[:frames, None]
         for block in self.blocks:
             tokens = block(tokens)
         tokens = self.norm(tokens)
 
         if self.config.uses_kinematics:
-            normalised_positions = self.position_block(tokens)
+            normalised_positions = given_positions + self.position_block(tokens)
             inverse_kinematics = self.ik_block(torch.cat([tokens, normalised_positions], -1))
-            predicted_6d = inverse_kinematics[..., :6]
-            predicted_root = inverse_kinematics[:, :, 0, 6:]
+            rotation_change = inverse_kinematics[..., :6]
+            root_change = inverse_kinematics[:, :, 0, 6:]
         else:
-            normalised_positions = self.position_head(tokens)
-            predicted_6d = self.rotation_head(tokens)
-            predicted_root = normalised_positions[:, :, 0]
+            position_change = self.position_head(tokens)
+            normalised_positions = given_positions + position_change
+            rotation_change = self.rotation_head(tokens)
+            root_change = position_change[:, :, 0]
         positions = normalised_positions * self.position_std + self.position_mean
-        predicted_6d = predicted_6d * self.rotation_std + self.rotation_mean
-        predicted_root = predicted_root * self.position_std[0] + self.position_mean[0]
+        predicted_6d = rotation_6d + rotation_change * self.rotation_std
+        predicted_root = root_positions + root_change * self.position_std[0]
 
         completed_6d = torch.where(known[..., None], rotation_6d, predicted_6d)
         completed_root = torch.where(known[..., :1], root_positions, predicted_root)
@@ -331,6 +355,23 @@ class MotionMAE(nn.Module):
             fk_positions = None
         return Reconstruction(positions, completed_6d, completed_root, global_rotations, fk_positions)
 
+    def prepare(self, root_positions: torch.Tensor, local_quaternions: torch.Tensor, known: torch.Tensor):
+        """Ground-truth windows (B, T, 3), (B, T, J, 4) under a known mask (B, T, J) -> (the first
+        guess, the ground truth) as (root positions, local quaternions) pairs, both in the
+        canonical frame of the guess: what the engine would hand the model, and what it should
+        give back."""
+        guess = interpolate_between_keys(root_positions, local_quaternions, known)
+        reference_frame = min(REFERENCE_FRAME, root_positions.shape[1] - 1)
+        offset, turn = canonical_transform(guess[0], guess[1][:, :, 0], reference_frame)
+        return apply_transform(*guess, offset, turn), apply_transform(root_positions, local_quaternions, offset, turn)
+
+    def reconstruct(self, root_positions: torch.Tensor, local_quaternions: torch.Tensor, known: torch.Tensor):
+        """Ground-truth windows under a known mask -> (the reconstruction, the ground truth's local
+        6D rotations and global positions), both in the canonical frame of the first guess."""
+        (guess_root, guess_quaternions), (root, quaternions) = self.prepare(root_positions, local_quaternions, known)
+        output = self(guess_root, *self.motion_features(guess_root, guess_quaternions), known)
+        return output, *self.motion_features(root, quaternions)
+
     def losses(
         self,
         root_positions: torch.Tensor,
@@ -342,8 +383,7 @@ class MotionMAE(nn.Module):
         positions and the rotations (6D) of hidden tokens; for "K" L1 on the forward kinematics of
         the completed motion where the known values do not fix it; for "+P" the mean squared error
         between the frozen phase module's features of that motion and of the ground truth."""
-        rotation_6d, global_positions = self.motion_features(root_positions, local_quaternions)
-        output = self(root_positions, rotation_6d, global_positions, known)
+        output, rotation_6d, global_positions = self.reconstruct(root_positions, local_quaternions, known)
         hidden = ~known
         target_positions = self.normalise_positions(global_positions)
         losses = {

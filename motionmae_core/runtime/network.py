@@ -95,7 +95,8 @@ class RuntimeModel:
         """Fills a batch of windows in the canonical frame: root positions (B, T, 3), local
         quaternions (B, T, J, 4) and known (B, T, J) bool, T <= window_length. Returns
         (root_positions, local_quaternions) of the input's dtype and shape; known values (the root
-        position where joint 0 is known) come back unchanged."""
+        position where joint 0 is known) come back unchanged; unknown values are the first guess
+        to correct, as in the torch model's ``complete``."""
         root_in = np.asarray(root_positions)
         quaternions_in = np.asarray(local_quaternions)
         known = np.asarray(known, dtype=bool)
@@ -125,31 +126,28 @@ class RuntimeModel:
 
     def _reconstruct(self, root_positions, rotation_6d, global_positions, known):
         """The network: features -> tokens -> blocks -> decoder -> completed local 6D rotations
-        (B, T, J, 6) and root positions (B, T, 3); known values kept."""
+        (B, T, J, 6) and root positions (B, T, 3); known values kept, the first guess at hidden
+        tokens corrected."""
         frames = rotation_6d.shape[1]
-        features = np.concatenate(
-            [
-                (global_positions - self.position_mean) / self.position_std,
-                (rotation_6d - self.rotation_mean) / self.rotation_std,
-            ],
-            axis=-1,
-        )
-        tokens = np.where(known[..., None], self.token_embedding(features), self.mask_embedding)
+        given_positions = (global_positions - self.position_mean) / self.position_std
+        given_6d = (rotation_6d - self.rotation_mean) / self.rotation_std
+        tokens = self.token_embedding(np.concatenate([given_positions, given_6d], axis=-1))
+        tokens = np.where(known[..., None], tokens, tokens + self.mask_embedding)
         tokens = tokens + self.joint_embedding + self.frame_embedding[:frames, None]
         for block in self.blocks:
             tokens = block(tokens)
         tokens = self.norm(tokens)
 
         if self.config.uses_kinematics:
-            normalised_positions = self.position_block(tokens)
+            normalised_positions = given_positions + self.position_block(tokens)
             inverse_kinematics = self.ik_block(np.concatenate([tokens, normalised_positions], axis=-1))
-            predicted_6d = inverse_kinematics[..., :6]
-            predicted_root = inverse_kinematics[:, :, 0, 6:]
+            rotation_change = inverse_kinematics[..., :6]
+            root_change = inverse_kinematics[:, :, 0, 6:]
         else:
-            predicted_6d = self.rotation_head(tokens)
-            predicted_root = self.position_head(tokens[:, :, 0])  # only the root's position is used
-        predicted_6d = predicted_6d * self.rotation_std + self.rotation_mean
-        predicted_root = predicted_root * self.position_std[0] + self.position_mean[0]
+            rotation_change = self.rotation_head(tokens)
+            root_change = self.position_head(tokens[:, :, 0])  # only the root's position is used
+        predicted_6d = rotation_6d + rotation_change * self.rotation_std
+        predicted_root = root_positions + root_change * self.position_std[0]
         completed_6d = np.where(known[..., None], rotation_6d, predicted_6d)
         completed_root = np.where(known[..., :1], root_positions, predicted_root)
         return completed_6d, completed_root

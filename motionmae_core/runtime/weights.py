@@ -28,7 +28,7 @@ from ..skeleton import Skeleton
 from .layers import ACTIVATIONS
 
 FORMAT = "motionmae-runtime-weights"
-VERSION = 1
+VERSION = 2  # 2: hidden tokens embed the first guess, the decoder corrects it
 # repeated from motionmae_core.model, which imports torch (a test holds them equal)
 ATTENTION_KINDS = ("divided", "joint")
 DECODERS = ("B", "K", "B+P", "K+P")

@@ -1,0 +1,87 @@
+"""A window as the engine hands it to a model, made in torch for training.
+
+At inference the engine (numpy) fills every unknown value with a first guess,
+interpolation between keys, and puts each window in the canonical frame of
+that guess (:mod:`motionmae_core.framing`). Training does the same here, on
+batches of ground-truth windows and their known masks, so that the model
+never learns from anything it will not have at inference: the centre and
+facing of a window come from the keys and the guess, not from the hidden
+ground truth. Tests hold these functions equal to the numpy ones.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .. import rotations_torch
+from ..framing import FACING_AXIS
+
+
+def previous_and_next_keys(known: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """known (B, T, J) -> per frame and joint the latest known frame at or before it and the
+    earliest at or after it (-1 / T where there is none)."""
+    frames = known.shape[1]
+    frame = torch.arange(frames, device=known.device)[:, None]
+    previous = torch.cummax(torch.where(known, frame, -1), dim=1).values
+    following = torch.cummin(torch.where(known, frame, frames).flip(1), dim=1).values.flip(1)
+    return previous, following
+
+
+def interpolate_between_keys(
+    root_positions: torch.Tensor, local_quaternions: torch.Tensor, known: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Root positions (B, T, 3), local quaternions (B, T, J, 4), known (B, T, J) -> the same with
+    every unknown value replaced as :func:`motionmae_core.baselines.interpolate_between_keys`
+    does: SLERP per joint between its neighbouring keys, LERP of the root position, the nearest
+    key held before the first and after the last; a joint with no key keeps its values."""
+    frames = known.shape[1]
+    previous, following = previous_and_next_keys(known)
+    has_previous, has_following = previous >= 0, following < frames
+    previous = torch.where(has_previous, previous, following)
+    following = torch.where(has_following, following, previous)
+    frame = torch.arange(frames, device=known.device)[:, None].expand_as(previous)
+    unkeyed = ~(has_previous | has_following)
+    previous = torch.where(unkeyed, frame, previous)
+    following = torch.where(unkeyed, frame, following)
+    weight = (frame - previous).to(local_quaternions.dtype) / (following - previous).clamp_min(1)
+
+    def frames_of(values, index):
+        return torch.gather(values, 1, index[..., None].expand(*index.shape, values.shape[-1]))
+
+    quaternions = rotations_torch.quaternion_slerp(
+        frames_of(local_quaternions, previous), frames_of(local_quaternions, following), weight
+    )
+    root_weight = weight[..., :1]
+    positions = (1 - root_weight) * frames_of(root_positions, previous[..., 0]) + root_weight * frames_of(
+        root_positions, following[..., 0]
+    )
+    quaternions = torch.where(known[..., None], local_quaternions, quaternions)
+    positions = torch.where(known[..., :1], root_positions, positions)
+    return positions, quaternions
+
+
+def canonical_transform(
+    root_positions: torch.Tensor, root_quaternions: torch.Tensor, reference_frame: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Root positions (B, T, 3) and root quaternions (B, T, 4) -> the (offset (B, 3), turn (B, 4))
+    of :func:`motionmae_core.framing.canonical_transform` with the centre over all frames."""
+    centre = root_positions.mean(dim=1)
+    offset = torch.stack([-centre[:, 0], torch.zeros_like(centre[:, 0]), -centre[:, 2]], dim=-1)
+    reference = root_quaternions[:, reference_frame]
+    axis = torch.as_tensor(FACING_AXIS, dtype=reference.dtype, device=reference.device).expand(len(reference), 3)
+    facing = rotations_torch.quaternion_apply(reference, axis)
+    half_yaw = 0.5 * torch.atan2(facing[:, 2], facing[:, 0])
+    zero = torch.zeros_like(half_yaw)
+    return offset, torch.stack([half_yaw.cos(), zero, half_yaw.sin(), zero], dim=-1)
+
+
+def apply_transform(
+    root_positions: torch.Tensor, local_quaternions: torch.Tensor, offset: torch.Tensor, turn: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Moves windows (B, T, 3), (B, T, J, 4) by ``offset`` (B, 3), then turns them by ``turn`` (B, 4)
+    about the vertical axis through the origin."""
+    turn_per_frame = turn[:, None].expand(*root_positions.shape[:2], 4)
+    positions = rotations_torch.quaternion_apply(turn_per_frame, root_positions + offset[:, None])
+    quaternions = local_quaternions.clone()
+    quaternions[:, :, 0] = rotations_torch.quaternion_multiply(turn_per_frame, local_quaternions[:, :, 0])
+    return positions, quaternions
