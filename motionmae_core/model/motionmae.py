@@ -250,8 +250,9 @@ class MotionMAE(nn.Module):
         """Fills a batch of windows in the canonical frame: root positions (B, T, 3), local
         quaternions (B, T, J, 4) and known (B, T, J) bool, numpy or torch, T <= window_length.
         Where a value is not known it is the first guess the model corrects: interpolation
-        between keys (the engine's), put in the canonical frame with the rest. Returns (root_positions, local_quaternions) of the same kind, dtype and shape; known values
-        (the root position where joint 0 is known) come back unchanged."""
+        between keys (the engine's), put in the canonical frame with the rest. Returns
+        (root_positions, local_quaternions) of the same kind, dtype and shape; known values (the
+        root position where joint 0 is known) come back unchanged."""
         as_numpy = isinstance(root_positions, np.ndarray)
         root_in = torch.as_tensor(root_positions)
         quaternions_in = torch.as_tensor(local_quaternions)
