@@ -117,6 +117,7 @@ def _write_blend(bvh_path: Path) -> Path | None:
     except ImportError:
         return None
     import addon_utils  # Blender's own, importable once bpy is
+
     blend_path = bvh_path.with_suffix(".blend")
     bpy.ops.wm.read_factory_settings(use_empty=True)
     addon_utils.enable("io_anim_bvh")

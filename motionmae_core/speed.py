@@ -196,9 +196,7 @@ def blender_fill(model: MotionMAE, frames: int = 1000, key_every: int = 10):
         blender_addon.unregister()
 
 
-def speed_table(
-    label: str, model: MotionMAE, repeats: int, training_steps: int, threads: int, blender: bool
-) -> str:
+def speed_table(label: str, model: MotionMAE, repeats: int, training_steps: int, threads: int, blender: bool) -> str:
     inference = inference_speed(model, repeats)
     training = training_speed(model.config, model.skeleton, steps=training_steps)
     config = model.config

@@ -27,9 +27,11 @@ def hips_keys(bpy, armature_name):
     from blender_addon import keys
 
     armature = bpy.data.objects[armature_name]
-    points = keys.bone_channels(keys.action_fcurves(armature), armature.pose.bones["Hips"], "rotation_euler").fcurves[
-        0
-    ].keyframe_points
+    points = (
+        keys.bone_channels(keys.action_fcurves(armature), armature.pose.bones["Hips"], "rotation_euler")
+        .fcurves[0]
+        .keyframe_points
+    )
     return [point.co[0] for point in points], [point.type for point in points]
 
 

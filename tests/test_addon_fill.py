@@ -165,9 +165,7 @@ def fill_and_compare_with_engine(bpy, armature, keyed_frames):
     filled = fill.read_armature_motion(armature, scene, method)
     assert filled.keyed.all()  # every frame between the first and last key now has a key on every bone
     unknown = ~data.known
-    np.testing.assert_allclose(
-        filled.motion.local_quaternions[unknown], expected.local_quaternions[unknown], atol=1e-4
-    )
+    np.testing.assert_allclose(filled.motion.local_quaternions[unknown], expected.local_quaternions[unknown], atol=1e-4)
     # Blender keeps keys in float32: root locations some metres from the origin come back to ~1e-4 cm
     np.testing.assert_allclose(
         filled.motion.root_positions[unknown[:, 0]], expected.root_positions[unknown[:, 0]], atol=1e-3
@@ -277,7 +275,10 @@ def test_scopes_key_step_and_selected_bones(addon, empty_blend, clip_path):
     before = snapshot(armature)
     run_operator(bpy, "fill_gaps", method="MODEL", scope="PREVIEW", key_step=1)
     assert new_key_frames(before, snapshot(armature), channel) == [15, 16, 17, 18, 19, 20] + list(range(22, 31)) + [
-        32, 33, 34, 35
+        32,
+        33,
+        34,
+        35,
     ]
 
     select_keys(armature, (61, 81))
@@ -425,11 +426,15 @@ def test_registers_panel_menus_and_settings(addon, empty_blend):
         assert addon.ui.draw_key_menu_entry in getattr(bpy.types, menu).draw._draw_funcs
     settings = bpy.context.scene.motionmae
     assert (settings.method, settings.scope, settings.selected_bones_only, settings.key_step) == (
-        "MODEL", "ALL", False, 1
+        "MODEL",
+        "ALL",
+        False,
+        1,
     )
     methods = settings.bl_rna.properties["method"].enum_items
     assert [(item.identifier, item.name) for item in methods] == [
-        ("MODEL", "MotionMAE Model"), ("INTERPOLATION", "Interpolation")
+        ("MODEL", "MotionMAE Model"),
+        ("INTERPOLATION", "Interpolation"),
     ]
     for operator in (addon.operators.MOTIONMAE_OT_fill_gaps, addon.operators.MOTIONMAE_OT_predict_continuation):
         assert operator.bl_options == {"REGISTER", "UNDO"}  # the whole fill is one undo step

@@ -30,7 +30,9 @@ def fcurves(obj):
 """
 
 # a one-bone armature, which no model knows: Interpolation; the shipped model loads all the same
-INSTALL_AND_RUN = INSTALL + """
+INSTALL_AND_RUN = (
+    INSTALL
+    + """
 bpy.ops.object.armature_add()
 bone = bpy.context.object.pose.bones[0]
 bone.rotation_mode = "XYZ"
@@ -54,9 +56,12 @@ print(json.dumps({
     "torch": "torch" in sys.modules,
 }))
 """
+)
 
 # a mocap take keyed on every 10th frame, filled with the method the panel starts with: the shipped model
-INSTALL_AND_FILL_MOCAP = INSTALL + """
+INSTALL_AND_FILL_MOCAP = (
+    INSTALL
+    + """
 import addon_utils
 import numpy as np
 
@@ -74,6 +79,7 @@ print(json.dumps({
     "torch": "torch" in sys.modules,
 }))
 """
+)
 
 
 def test_manifest_is_an_extension_for_blender_4_2_and_later():

@@ -117,8 +117,9 @@ def test_a_method_returning_the_wrong_shape_is_named():
         return root_positions[:, :-1], local_quaternions
 
     with pytest.raises(ValueError, match="method 'broken' returned shapes"):
-        benchmark.evaluate(prepared, statistics_of(prepared), {"broken": broken}, benchmark.in_betweening_tasks(),
-                           progress=False)
+        benchmark.evaluate(
+            prepared, statistics_of(prepared), {"broken": broken}, benchmark.in_betweening_tasks(), progress=False
+        )
 
 
 @pytest.fixture

@@ -40,8 +40,14 @@ def facing(root_quaternions):
 
 @pytest.mark.parametrize(
     "num_frames, window, offset, starts",
-    [(100, 50, 20, [0, 20, 40]), (70, 50, 20, [0]), (51, 50, 20, [0]), (50, 50, 20, []), (10, 50, 20, []),
-     (300, 65, 40, [0, 40, 80, 120, 160, 200])],
+    [
+        (100, 50, 20, [0, 20, 40]),
+        (70, 50, 20, [0]),
+        (51, 50, 20, [0]),
+        (50, 50, 20, []),
+        (10, 50, 20, []),
+        (300, 65, 40, [0, 40, 80, 120, 160, 200]),
+    ],
 )
 def test_window_starts_need_start_plus_window_below_frame_count(num_frames, window, offset, starts):
     np.testing.assert_array_equal(windows.window_starts(num_frames, window, offset), starts)
@@ -49,9 +55,13 @@ def test_window_starts_need_start_plus_window_below_frame_count(num_frames, wind
 
 @pytest.mark.parametrize(
     "name, split",
-    [("dataset-2_walk_normal_005.bvh", "test"), ("dataset-2_walk_normal_001.bvh", "train"),
-     ("dataset-2_walk-turn-left_active_010.bvh", "test"), ("dataset-2_raise-up-both-hands_youthful_024.bvh", "train"),
-     ("dataset-2_run_masculine_100.bvh", "test")],
+    [
+        ("dataset-2_walk_normal_005.bvh", "test"),
+        ("dataset-2_walk_normal_001.bvh", "train"),
+        ("dataset-2_walk-turn-left_active_010.bvh", "test"),
+        ("dataset-2_raise-up-both-hands_youthful_024.bvh", "train"),
+        ("dataset-2_run_masculine_100.bvh", "test"),
+    ],
 )
 def test_bandai_split_by_clip_number(name, split):
     assert windows.split_of(name, "bandai") == split
@@ -59,8 +69,12 @@ def test_bandai_split_by_clip_number(name, split):
 
 @pytest.mark.parametrize(
     "name, split",
-    [("aiming1_subject5.bvh", "test"), ("fallAndGetUp2_subject5.bvh", "test"), ("walk1_subject1.bvh", "train"),
-     ("pushAndStumble1_subject4.bvh", "train")],
+    [
+        ("aiming1_subject5.bvh", "test"),
+        ("fallAndGetUp2_subject5.bvh", "test"),
+        ("walk1_subject1.bvh", "train"),
+        ("pushAndStumble1_subject4.bvh", "train"),
+    ],
 )
 def test_lafan1_split_by_subject(name, split):
     assert windows.split_of(name, "lafan1") == split
@@ -92,6 +106,7 @@ def test_preparation_is_a_turn_about_y_of_the_whole_window():
     prepared_roots, prepared_quaternions = windows.prepare_windows(roots, quaternions)
     _, positions = forward_kinematics_quaternion(quaternions, roots, skeleton)
     _, prepared_positions = forward_kinematics_quaternion(prepared_quaternions, prepared_roots, skeleton)
+
     # rigid: distances between any two joints at any two frames of a window are kept
     def distances(p):
         flat = p.reshape(p.shape[0], -1, 3)
@@ -132,8 +147,11 @@ def test_load_windows_cuts_and_prepares_every_clip_of_the_split(tmp_path):
     assert loaded.files == ("walk2_subject5.bvh", "walk3_subject5.bvh")
     # 120 frames: starts 0, 25, 50, 75 (75 + 30 < 120); 40 frames: start 0
     assert [loaded.source(i) for i in range(len(loaded))] == [
-        ("walk2_subject5.bvh", 0), ("walk2_subject5.bvh", 25), ("walk2_subject5.bvh", 50),
-        ("walk2_subject5.bvh", 75), ("walk3_subject5.bvh", 0),
+        ("walk2_subject5.bvh", 0),
+        ("walk2_subject5.bvh", 25),
+        ("walk2_subject5.bvh", 50),
+        ("walk2_subject5.bvh", 75),
+        ("walk3_subject5.bvh", 0),
     ]
     assert loaded.local_quaternions.shape == (5, 30, 5, 4)
     assert loaded.global_positions.shape == (5, 30, 5, 3)
@@ -163,9 +181,7 @@ def test_cache_is_reused_and_invalidated_by_a_changed_file(tmp_path):
 
 def test_position_statistics_per_joint_and_axis():
     skeleton, roots, quaternions = random_windows()
-    prepared = windows.MotionWindows(
-        skeleton, roots, quaternions, ("a.bvh",), np.zeros(6, int), np.arange(6), 1 / 30
-    )
+    prepared = windows.MotionWindows(skeleton, roots, quaternions, ("a.bvh",), np.zeros(6, int), np.arange(6), 1 / 30)
     statistics = windows.PositionStatistics.of(prepared)
     positions = prepared.global_positions
     assert statistics.mean.shape == statistics.std.shape == (5, 3)
