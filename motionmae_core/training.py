@@ -35,6 +35,7 @@ what the uninterrupted run would have.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import time
@@ -48,7 +49,7 @@ import torch.distributed
 from torch import nn
 from tqdm import tqdm
 
-from . import baselines, rotations_torch, windows
+from . import prediction, rotations_torch, windows
 from .checkpoint import (
     checkpoint_config,
     checkpoint_skeleton,
@@ -162,17 +163,32 @@ class TrainingData:
     description: dict  # where the data came from, for the checkpoint
 
 
+H36M = "h36m"  # Human3.6M exponential maps (h3.6m/dataset): the H36M-PRED skeleton and splits
+TRAINING_DATASETS = (*windows.DATASETS, H36M)
+
+
 def load_training_data(
     data_dir, window: int, offset: int, dataset: str | None = None, progress: bool = True
 ) -> TrainingData:
-    """The train split of ``data_dir`` in windows, every 20th file held out for validation."""
-    loaded = windows.load_windows(data_dir, "train", window, offset, dataset=dataset, progress=progress)
-    held_out = loaded.file_index % VALIDATION_FILE_STRIDE == 0
+    """The train split of ``data_dir`` in windows: a BVH folder with every 20th file held out for
+    validation, or (``dataset="h36m"``) Human3.6M's train subjects with S11 for validation."""
+    if dataset == H36M:
+        train = prediction.load_h36m_windows(data_dir, prediction.TRAIN_SUBJECTS, window, offset)
+        held_out = prediction.load_h36m_windows(data_dir, prediction.VALIDATION_SUBJECTS, window, offset)
+        validation_files = "subject " + ", ".join(prediction.VALIDATION_SUBJECTS)
+        skeleton = train.skeleton
+        root_positions = np.concatenate([train.root_positions, held_out.root_positions])
+        local_quaternions = np.concatenate([train.local_quaternions, held_out.local_quaternions])
+        held_out = np.arange(len(root_positions)) >= len(train)
+    else:
+        loaded = windows.load_windows(data_dir, "train", window, offset, dataset=dataset, progress=progress)
+        skeleton, root_positions, local_quaternions = loaded.skeleton, loaded.root_positions, loaded.local_quaternions
+        held_out = loaded.file_index % VALIDATION_FILE_STRIDE == 0
+        validation_files = f"every {VALIDATION_FILE_STRIDE}th train file"
     if held_out.all() or not held_out.any():
         raise ValueError(f"{data_dir}: too few train files to hold some out for validation")
     all_windows = WindowData(
-        torch.from_numpy(loaded.root_positions.astype(np.float32)),
-        torch.from_numpy(loaded.local_quaternions.astype(np.float32)),
+        torch.from_numpy(root_positions.astype(np.float32)), torch.from_numpy(local_quaternions.astype(np.float32))
     )
     validation = np.flatnonzero(held_out)
     validation = validation[np.linspace(0, len(validation) - 1, min(VALIDATION_WINDOWS, len(validation))).astype(int)]
@@ -184,10 +200,10 @@ def load_training_data(
         "offset": offset,
         "train_windows": int((~held_out).sum()),
         "validation_windows": len(validation),
-        "validation_files": f"every {VALIDATION_FILE_STRIDE}th train file",
+        "validation_files": validation_files,
     }
     return TrainingData(
-        loaded.skeleton, all_windows.subset(torch.from_numpy(~held_out)), all_windows.subset(validation), description
+        skeleton, all_windows.subset(torch.from_numpy(~held_out)), all_windows.subset(validation), description
     )
 
 
@@ -447,53 +463,39 @@ def train_phase_module(
 
 
 # ----- stages 2 and 3: MotionMAE -----
-def _validation_masks(stage: str, batch: int, frames: int, joints: int) -> torch.Tensor:
-    generator = torch.Generator().manual_seed(VALIDATION_SEED)
-    if stage == "pretrain":
-        return masking.random_mask(batch, frames, joints, generator=generator)
-    return masking.finetune_mask(batch, frames, joints, generator=generator)
+def _validation_masks(masks: str, batch: int, frames: int, joints: int) -> torch.Tensor:
+    return masking.STAGE_MASKS[masks](batch, frames, joints, generator=torch.Generator().manual_seed(VALIDATION_SEED))
 
 
-def _inbetweening_known(batch: int, frames: int, joints: int, transition: int) -> torch.Tensor:
-    return masking.inbetweening_mask(batch, frames, joints, (transition, transition))
+def validation_tasks(frames: int) -> dict[str, tuple]:
+    """Name -> (known mask function, the frames scored) of the L2P checks run at each validation:
+    in-betweening at the transitions that fit the window, and prediction after 10 known frames."""
+    tasks = {}
+    for transition in VALIDATION_TRANSITIONS:
+        if masking.CONTEXT_FRAMES + transition < frames:
+            mask = functools.partial(masking.inbetweening_mask, transition_lengths=(transition, transition))
+            tasks[f"l2p_{transition}"] = (mask, slice(masking.CONTEXT_FRAMES, masking.CONTEXT_FRAMES + transition))
+    tasks["l2p_prediction"] = (masking.first_frames_known, slice(masking.CONTEXT_FRAMES, frames))
+    return tasks
 
 
-def _l2p(model: MotionMAE, positions: torch.Tensor, target: torch.Tensor, frames: slice) -> float:
+def _l2p(model: MotionMAE, positions: torch.Tensor, target: torch.Tensor, frames: slice) -> torch.Tensor:
     """Mean over windows and frames of the L2 norm over J * 3 of normalised global positions."""
     difference = model.normalise_positions(positions[:, frames]) - model.normalise_positions(target[:, frames])
-    return float(difference.flatten(2).norm(dim=-1).mean())
-
-
-def interpolation_l2p(model: MotionMAE, validation: WindowData) -> dict:
-    """L2P of interpolation on the validation windows, the yardstick for the model's."""
-    result = {}
-    root = validation.root_positions.cpu().double().numpy()
-    quaternions = validation.local_quaternions.cpu().double().numpy()
-    _, target = model.motion_features(validation.root_positions, validation.local_quaternions)
-    device = target.device
-    for transition in VALIDATION_TRANSITIONS:
-        known = _inbetweening_known(*quaternions.shape[:3], transition).numpy()
-        filled_root, filled = baselines.interpolate_between_keys(root, quaternions, known)
-        _, positions = model.motion_features(
-            torch.from_numpy(filled_root).float().to(device), torch.from_numpy(filled).float().to(device)
-        )
-        result[f"interpolation_l2p_{transition}"] = _l2p(
-            model, positions, target, slice(masking.CONTEXT_FRAMES, masking.CONTEXT_FRAMES + transition)
-        )
-    return result
+    return difference.flatten(2).norm(dim=-1).mean()
 
 
 @torch.no_grad()
-def validate_model(
-    model: MotionMAE, phase_model, validation: WindowData, stage: str, interpolation: dict
-) -> dict[str, float]:
-    """Losses under the stage's masks (fixed), and in-betweening L2P against interpolation's,
-    in chunks of windows (one large batch is slower on a CPU)."""
+def validate_model(model: MotionMAE, phase_model, validation: WindowData, masks: str) -> dict[str, float]:
+    """Losses under the stage's masks (fixed), and L2P of the model and of its first guess
+    (interpolation; holding the last pose, for prediction) on :func:`validation_tasks`, in chunks
+    of windows (one large batch is slower on a CPU)."""
     was_training = model.training
     model.eval()
     count, frames, joints = validation.local_quaternions.shape[:3]
     device = validation.root_positions.device
-    stage_known = _validation_masks(stage, count, frames, joints).to(device)
+    stage_known = _validation_masks(masks, count, frames, joints).to(device)
+    tasks = validation_tasks(frames)
     sums = {}
 
     def add(name, value, windows):
@@ -505,23 +507,25 @@ def validate_model(
         windows = root.shape[0]
         for name, value in model.losses(root, quaternions, stage_known[part], phase_model).items():
             add(f"validation_{name}", value, windows)
-        for transition in VALIDATION_TRANSITIONS:
-            known = _inbetweening_known(windows, frames, joints, transition).to(device)
-            output, _, target = model.reconstruct(root, quaternions, known)
+        for name, (mask, scored) in tasks.items():
+            known = mask(windows, frames, joints).to(device)
+            (guess_root, guess_quaternions), (root_truth, quaternions_truth) = model.prepare(root, quaternions, known)
+            target = model.motion_features(root_truth, quaternions_truth)[1]
+            guess_6d, guess_positions = model.motion_features(guess_root, guess_quaternions)
+            output = model(guess_root, guess_6d, guess_positions, known)
             matrices = rotations_torch.rotation_6d_to_matrix(output.rotation_6d)
             _, positions = forward_kinematics(matrices, output.root_positions, model.parents, model.offsets)
-            transition_frames = slice(masking.CONTEXT_FRAMES, masking.CONTEXT_FRAMES + transition)
-            add(f"l2p_{transition}", _l2p(model, positions, target, transition_frames), windows)
+            add(name, _l2p(model, positions, target, scored), windows)
+            add(f"{name}_first_guess", _l2p(model, guess_positions, target, scored), windows)
     result = {name: value / count for name, value in sums.items()}
-    for transition in VALIDATION_TRANSITIONS:
-        ratio = result[f"l2p_{transition}"] / interpolation[f"interpolation_l2p_{transition}"]
-        result[f"l2p_{transition}_vs_interpolation"] = ratio
+    for name in tasks:
+        result[f"{name}_vs_first_guess"] = result[name] / max(result.pop(f"{name}_first_guess"), 1e-12)
     model.train(was_training)
     return result
 
 
 def _train_model(
-    stage: str,
+    masks: str,
     run: _Run,
     data: TrainingData,
     model: MotionMAE,
@@ -534,8 +538,7 @@ def _train_model(
         phase_model.to(processes.device).eval().requires_grad_(False)
     train, validation = data.train.to(processes.device), data.validation.to(processes.device)
     frames, joints = model.window_length, data.skeleton.num_joints
-    draw_mask = masking.random_mask if stage == "pretrain" else masking.finetune_mask
-    interpolation = interpolation_l2p(model, validation) if processes.is_main else {}
+    draw_mask = masking.STAGE_MASKS[masks]
 
     def draw_batch(generator):
         index = torch.randint(len(train), (settings.batch_size,), generator=generator).to(processes.device)
@@ -543,7 +546,7 @@ def _train_model(
         return train.root_positions[index], train.local_quaternions[index], known
 
     def validate():
-        return validate_model(model, phase_model, validation, stage, interpolation)
+        return validate_model(model, phase_model, validation, masks)
 
     def save(step, seconds, optimizer, windows_per_second):
         training = _training_record(run, data, step, seconds, windows_per_second, extra)
@@ -567,12 +570,14 @@ def pretrain(
     size: str = "small",
     decoder: str | None = None,
     attention: str | None = None,
+    window: int | None = None,
     settings: TrainingConfig = STAGE_DEFAULTS["pretrain"],
     dataset: str | None = None,
     resume: bool = False,
 ) -> dict:
     """Pre-trains MotionMAE under unstructured masking; writes ``<out_dir>/pretrain.pt``. The
-    phase module (from the ``pae`` stage's checkpoint) is needed for the "+P" decoders."""
+    phase module (from the ``pae`` stage's checkpoint) is needed for the "+P" decoders; ``window``
+    (frames) changes the size's window length."""
     processes = start_processes()
     run, checkpoint = _begin("pretrain", out_dir, settings, processes, resume)
     try:
@@ -584,7 +589,8 @@ def pretrain(
             _check_same_skeleton(model.skeleton, data, run.checkpoint_path)
             return _train_model("pretrain", run, data, model, phase_model, extra)
 
-        changes = {key: value for key, value in (("decoder", decoder), ("attention", attention)) if value}
+        settings_given = (("decoder", decoder), ("attention", attention), ("window_length", window))
+        changes = {key: value for key, value in settings_given if value}
         config = model_config(size, **changes)
         phase_model = None
         if config.uses_phase:
@@ -607,12 +613,14 @@ def finetune(
     data_dir,
     out_dir,
     init_checkpoint,
+    masks: str = "mixture",
     settings: TrainingConfig = STAGE_DEFAULTS["finetune"],
     dataset: str | None = None,
     resume: bool = False,
 ) -> dict:
-    """Fine-tunes a pre-trained MotionMAE (``init_checkpoint``) on the in-betweening, keyframe
-    and prediction masks; writes ``<out_dir>/finetune.pt``, the model to ship."""
+    """Fine-tunes a pre-trained MotionMAE (``init_checkpoint``) under ``masks``: the ``mixture`` of
+    in-betweening, keyframe and prediction masks (the model to ship), or ``prediction`` (10 frames
+    known, the rest hidden); writes ``<out_dir>/finetune.pt``."""
     processes = start_processes()
     run, checkpoint = _begin("finetune", out_dir, settings, processes, resume)
     try:
@@ -624,8 +632,10 @@ def finetune(
         phase_model = phase_model_from_checkpoint(source, path) if source["phase"] else None
         data = load_training_data(data_dir, model.window_length, settings.window_offset, dataset, processes.is_main)
         _check_same_skeleton(model.skeleton, data, path)
-        extra = {"size": source["training"].get("size"), "init_checkpoint": init}
-        return _train_model("finetune", run, data, model, phase_model, extra)
+        if checkpoint is not None:
+            masks = checkpoint["training"].get("masks", masks)
+        extra = {"size": source["training"].get("size"), "init_checkpoint": init, "masks": masks}
+        return _train_model(masks, run, data, model, phase_model, extra)
     finally:
         stop_processes()
 
@@ -638,7 +648,8 @@ def _settings_options(command):
             "data_dir",
             required=True,
             type=click.Path(exists=True, file_okay=False),
-            help="Folder of BVH files (Bandai-Namco-2 or LAFAN1 names); its train split is used.",
+            help="Folder of BVH files (Bandai-Namco-2 or LAFAN1 names), or Human3.6M's h3.6m/dataset "
+            "with --dataset h36m; its train split is used.",
         ),
         click.option(
             "--out",
@@ -649,9 +660,9 @@ def _settings_options(command):
         ),
         click.option(
             "--dataset",
-            type=click.Choice(windows.DATASETS),
+            type=click.Choice(TRAINING_DATASETS),
             default=None,
-            help="Dataset naming scheme; detected from the file names when left out.",
+            help="Dataset: BVH naming scheme (detected from the file names when left out) or h36m.",
         ),
         click.option("--steps", type=int, default=None, help="Most optimisation steps."),
         click.option("--minutes", type=float, default=None, help="Most minutes of optimisation."),
@@ -708,6 +719,7 @@ def pae_command(**options):
     default=None,
     help="Space-time attention (default divided; paper size: joint).",
 )
+@click.option("--window", type=int, default=None, help="Frames per window (default 65; H36M-PRED: 35).")
 def pretrain_command(**options):
     """Pre-train MotionMAE under unstructured space-time masking."""
     settings = _settings("pretrain", options)
@@ -722,6 +734,13 @@ def pretrain_command(**options):
     required=True,
     type=click.Path(exists=True, dir_okay=False),
     help="The pretrain stage's checkpoint.",
+)
+@click.option(
+    "--masks",
+    type=click.Choice(["mixture", "prediction"]),
+    default="mixture",
+    show_default=True,
+    help="mixture: in-betweening, keys and prediction (the shipped model); prediction: 10 frames known.",
 )
 def finetune_command(**options):
     """Fine-tune MotionMAE for in-betweening, keyframe infill and prediction."""

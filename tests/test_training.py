@@ -5,11 +5,12 @@ from __future__ import annotations
 import json
 
 import click
+import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
 
-from motionmae_core import training
+from motionmae_core import benchmark, prediction, training
 from motionmae_core.checkpoint import load_checkpoint, load_model
 from motionmae_core.model import masking
 from motionmae_core.training import TrainingConfig, learning_rate, step_generator
@@ -77,7 +78,7 @@ def test_three_stages_write_checkpoints_logs_and_resume(clips_dir, tmp_path):
         clips_dir, out, out / "pae.pt", size="tiny", settings=TrainingConfig(steps=6, batch_size=4, **fast)
     )
     assert record["step"] == 6
-    assert {"validation_phase", "l2p_15", "l2p_30_vs_interpolation"} <= set(record)
+    assert {"validation_phase", "l2p_15", "l2p_30_vs_first_guess", "l2p_prediction_vs_first_guess"} <= set(record)
     pretrained = load_checkpoint(out / "pretrain.pt")
     assert pretrained["training"]["step"] == 6 and pretrained["training"]["data"]["dataset"] == "bandai"
     assert pretrained["config"]["decoder"] == "K+P" and pretrained["phase"] is not None
@@ -163,3 +164,31 @@ def test_a_resumed_run_ends_where_the_uninterrupted_run_does(clips_dir, tmp_path
     resumed = load_checkpoint(tmp_path / "resumed" / "finetune.pt")
     assert resumed["training"]["step"] == 6
     assert all(torch.equal(whole["model"][name], resumed["model"][name]) for name in whole["model"])
+
+
+@pytest.mark.real_data
+def test_human36m_pretrain_then_prediction_finetune(h36m_dir, tmp_path):
+    """The same stages on Human3.6M (train S1/S6/S7/S8/S9, validation S11), 35-frame windows, decoder
+    K (no phase module needed), fine-tuned on the prediction masks alone; the model runs through
+    the engine on H36M-PRED test windows."""
+    out = tmp_path / "h36m"
+    fast = {"checkpoint_every": 100, "validate_every": 100, "warmup_steps": 1}
+    settings = TrainingConfig(steps=2, batch_size=4, **fast)
+    training.pretrain(h36m_dir, out, size="tiny", decoder="K", window=35, settings=settings, dataset="h36m")
+    record = training.finetune(
+        h36m_dir, out, out / "pretrain.pt", masks="prediction", settings=settings, dataset="h36m"
+    )
+    assert "l2p_15" in record and "l2p_30" not in record  # a 30-frame transition does not fit 35 frames
+    assert record["l2p_prediction_vs_first_guess"] > 0
+    finetuned = load_checkpoint(out / "finetune.pt")
+    assert finetuned["config"]["window_length"] == 35 and finetuned["training"]["masks"] == "prediction"
+    data = finetuned["training"]["data"]
+    assert data["dataset"] == "h36m" and data["validation_files"] == "subject S11" and data["train_windows"] > 5000
+
+    model = load_model(out / "finetune.pt")
+    test_set = prediction.load_h36m_test_set(h36m_dir, count=4)
+    methods = {**prediction.baseline_methods(), "model": benchmark.engine_method(model, frame_time=0.04)}
+    scores = prediction.evaluate_h36m(test_set, methods, progress=False)
+    assert set(scores["model"]) == set(test_set.actions) and len(test_set.actions) >= 10
+    errors = [value for action in scores["model"].values() for value in action["mpjpe"].values()]
+    assert np.isfinite(errors).all() and min(errors) > 0

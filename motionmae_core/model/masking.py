@@ -76,3 +76,14 @@ def finetune_mask(batch: int, frames: int, joints: int, generator=None) -> torch
     probabilities = torch.tensor(list(FINETUNE_MIXTURE.values()))
     kind = torch.multinomial(probabilities, batch, replacement=True, generator=generator)
     return masks[kind, torch.arange(batch)]
+
+
+def first_frames_known(batch: int, frames: int, joints: int, generator=None) -> torch.Tensor:
+    """Prediction as the benchmarks pose it (H36M-PRED, BN2 prediction): the first 10 frames known,
+    every later one hidden."""
+    return prediction_mask(batch, frames, joints, (CONTEXT_FRAMES, CONTEXT_FRAMES), generator)
+
+
+# the masks of each training stage: ``pretrain``, then ``mixture`` (the shipped model: in-betweening,
+# keys and prediction) or ``prediction`` (a model for the prediction benchmarks alone)
+STAGE_MASKS = {"pretrain": random_mask, "mixture": finetune_mask, "prediction": first_frames_known}
