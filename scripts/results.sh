@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # Regenerates every published table (README.md, MODEL_CARD.md) into docs/results/,
-# on the shipped model, from the shared data.   usage: scripts/results.sh [MODEL.pt]
+# on the shipped model (and the H36M-PRED model), from the shared data.
+#   usage: scripts/results.sh [MODEL.pt [H36M_MODEL.pt]]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 motionmae=${MOTIONMAE:-.venv/bin/motionmae}
 model=${1:-motionmae_core/weights/motionmae-small-bn2.pt}
+h36m_model=${2:-models/motionmae-small-h36m.pt}  # scripts/train_h36m.sh
 cache=$(../shared/data/unpack.sh)
 data=$cache/bandai-namco/Bandai-Namco-Research-Motiondataset-2/data
 out=docs/results
@@ -13,5 +15,5 @@ mkdir -p "$out"
 "$motionmae" bench --data "$data" --checkpoint "$model" --protocol keys --json "$out/bn2_keys.json" | tee "$out/bn2_keys.txt"
 "$motionmae" bench --data "$data" --checkpoint "$model" --protocol prediction --json "$out/bn2_prediction.json" \
   | tee "$out/bn2_prediction.txt"
-"$motionmae" bench-h36m --data "$cache/h3.6m/dataset" --json "$out/h36m_pred.json" | tee "$out/h36m_pred.txt"
+"$motionmae" bench-h36m --data "$cache/h3.6m/dataset" --checkpoint "$h36m_model" --json "$out/h36m_pred.json" | tee "$out/h36m_pred.txt"
 "$motionmae" bench-speed --checkpoint "$model" | tee "$out/speed.txt"
