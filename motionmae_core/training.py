@@ -5,7 +5,19 @@
 2. ``pretrain``: MotionMAE rebuilds windows under unstructured space-time
    masking (every token hidden with probability 0.5).
 3. ``finetune``: the same network under the masks it meets at inference:
-   in-betweening, an animator's sparse keys and prediction, mixed.
+   in-betweening, an animator's sparse keys and prediction, mixed
+   (``--masks mixture``, the shipped model), or prediction alone
+   (``--masks prediction``: 10 frames known, the H36M-PRED model).
+
+Every window is first prepared as the engine prepares it at inference
+(:meth:`MotionMAE.prepare`): its unknown values replaced by interpolation
+between its keys, then put in the canonical frame of that guess, so neither
+the model's input nor the framing holds anything hidden.
+
+Data: a folder of BVH files (Bandai-Namco-2 or LAFAN1 names; every 20th
+train file held out for validation) or, with ``--dataset h36m``, Human3.6M
+(train S1, S6, S7, S8, S9; validation S11; 25 Hz; pre-train with
+``--window 35`` for H36M-PRED's 10 + 25 frames).
 
 Every stage is a function here and a command of ``python -m
 motionmae_core.training`` (and of ``motionmae train`` once
@@ -18,10 +30,10 @@ when present, and data-parallel under ``torchrun --nproc_per_node=N`` (DDP,
 gloo on the CPU): every process draws its own batches, so the batch size is
 per process; only rank 0 writes checkpoints and logs.
 
-The shipped ``small`` model, on 2 CPU cores (about 75 minutes in all)::
+The shipped ``small`` model, on 2 CPU cores (70 minutes in all; ``scripts/train_small.sh``)::
 
     python -m motionmae_core.training pae --data DIR --out runs/small --minutes 3
-    python -m motionmae_core.training pretrain --data DIR --out runs/small --phase runs/small/pae.pt --minutes 25
+    python -m motionmae_core.training pretrain --data DIR --out runs/small --phase runs/small/pae.pt --minutes 20
     python -m motionmae_core.training finetune --data DIR --out runs/small --init runs/small/pretrain.pt --minutes 45
 
 Our choices where METHOD.md leaves room: windows are 65 frames in both

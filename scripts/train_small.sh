@@ -11,10 +11,10 @@ resume=$([ -f "$out/pae.pt" ] && echo --resume || true)
 "$motionmae" train pae --data "$data" --out "$out" --size small --minutes "${PAE_MINUTES:-3}" --threads "$threads" --seed 0 $resume
 resume=$([ -f "$out/pretrain.pt" ] && echo --resume || true)
 "$motionmae" train pretrain --data "$data" --out "$out" --size small --phase "$out/pae.pt" \
-  --minutes "${PRETRAIN_MINUTES:-25}" --threads "$threads" --seed 0 $resume
+  --minutes "${PRETRAIN_MINUTES:-20}" --threads "$threads" --seed 0 $resume
 resume=$([ -f "$out/finetune.pt" ] && echo --resume || true)
 "$motionmae" train finetune --data "$data" --out "$out" --init "$out/pretrain.pt" \
-  --minutes "${FINETUNE_MINUTES:-50}" --threads "$threads" --seed 0 $resume
+  --minutes "${FINETUNE_MINUTES:-45}" --threads "$threads" --seed 0 $resume
 # what ships: the checkpoint without its optimizer state, and the torch-free export of it
 weights=${WEIGHTS_DIR:-motionmae_core/weights}
 mkdir -p "$weights"
