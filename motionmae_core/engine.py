@@ -2,9 +2,10 @@
 
 In-betweening, keyframe infill and prediction are all just a "known" mask
 (frames x joints) over a clip. ``fill_motion`` runs a baseline or a model
-over it; a model sees the clip in overlapping windows of its own length, each
-put in the canonical frame (:mod:`.framing`), and the windows are blended
-where they overlap. Known values come back bit-identical.
+over it; a model sees the clip, first filled by interpolation between the
+keys (the guess the model corrects), in overlapping windows of its own
+length, each put in the canonical frame of that guess (:mod:`.framing`), and
+the windows are blended where they overlap. Known values come back bit-identical.
 
 This module runs inside Blender, so it imports numpy only; a model is any
 object with ``window_length``, ``skeleton`` and
@@ -78,7 +79,8 @@ def fill_motion(motion: Motion, known: np.ndarray, method: str | MotionModel = "
         root_positions, local_quaternions = BASELINES[method](motion.root_positions, motion.local_quaternions, known)
     else:
         _check_skeleton(method.skeleton, motion.skeleton)
-        # a first guess everywhere, so that every window a model sees has sensible values to frame itself by
+        # the first guess a model corrects, over the whole clip, so a window whose gap runs past its edge still
+        # sees the key beyond it through the guess; it also gives every window values to frame itself by
         root_positions, local_quaternions = baselines.interpolate_between_keys(
             motion.root_positions, motion.local_quaternions, known
         )
