@@ -186,11 +186,11 @@ def load_training_data(
     validation, or (``dataset="h36m"``) Human3.6M's train subjects with S11 for validation."""
     if dataset == H36M:
         train = prediction.load_h36m_windows(data_dir, prediction.TRAIN_SUBJECTS, window, offset)
-        held_out = prediction.load_h36m_windows(data_dir, prediction.VALIDATION_SUBJECTS, window, offset)
+        kept_apart = prediction.load_h36m_windows(data_dir, prediction.VALIDATION_SUBJECTS, window, offset)
         validation_files = "subject " + ", ".join(prediction.VALIDATION_SUBJECTS)
         skeleton = train.skeleton
-        root_positions = np.concatenate([train.root_positions, held_out.root_positions])
-        local_quaternions = np.concatenate([train.local_quaternions, held_out.local_quaternions])
+        root_positions = np.concatenate([train.root_positions, kept_apart.root_positions])
+        local_quaternions = np.concatenate([train.local_quaternions, kept_apart.local_quaternions])
         held_out = np.arange(len(root_positions)) >= len(train)
     else:
         loaded = windows.load_windows(data_dir, "train", window, offset, dataset=dataset, progress=progress)

@@ -35,6 +35,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .. import rotations_torch
+from ..engine import REFERENCE_FRAME
 from ..kinematics_torch import forward_kinematics
 from ..skeleton import Skeleton
 from .config import ModelConfig
@@ -42,7 +43,6 @@ from .phase import PeriodicAutoencoder
 from .preparation import apply_transform, canonical_transform, interpolate_between_keys
 
 FEATURES_PER_TOKEN = 9  # global position (3) + local 6D rotation (6)
-REFERENCE_FRAME = 9  # where a window's facing is taken, as the engine does (engine.REFERENCE_FRAME)
 
 
 @dataclass
