@@ -12,6 +12,11 @@ import numpy as np
 
 from . import rotations
 
+# Per frame beyond the outermost keys, the speed the first guess keeps: the motion between a joint's two
+# outermost keys slows to a stop (on Human3.6M's S11 validation windows 0.8 beats 0.7, 0.75 and 0.85,
+# and holding the pose, over 80 to 560 ms).
+EXTRAPOLATION_DECAY = 0.8
+
 
 def _previous_and_next_keys(known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per frame and joint, the index of the latest known frame at or before it
@@ -56,6 +61,54 @@ def interpolate_between_keys(
     quaternions = np.where(known[..., None], local_quaternions, quaternions)
     positions = np.where(known[..., 0:1], root_positions, positions)
     return positions, quaternions
+
+
+def _damped_frames(frames_beyond: np.ndarray) -> np.ndarray:
+    """How many frames of the last key's velocity a frame ``frames_beyond`` past it has moved by."""
+    decay = EXTRAPOLATION_DECAY
+    return decay * (1.0 - decay**frames_beyond) / (1.0 - decay)
+
+
+def first_guess(
+    root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The guess a model corrects: :func:`interpolate_between_keys` between keys; after a joint's
+    last key (before its first) the motion between its two outermost keys goes on, slowing by
+    :data:`EXTRAPOLATION_DECAY` per frame, so that a prediction starts from moving poses. A joint
+    with a single key holds it."""
+    positions, quaternions = interpolate_between_keys(root_positions, local_quaternions, known)
+    known = np.asarray(known, dtype=bool)
+    num_frames = known.shape[-2]
+    frame = np.arange(num_frames)[:, None]
+    previous, following = _previous_and_next_keys(known)
+    for outer, inner, beyond in (
+        (previous[..., -1:, :], _at_frame(previous, previous[..., -1:, :] - 1), frame - previous[..., -1:, :]),
+        (following[..., :1, :], _at_frame(following, following[..., :1, :] + 1), following[..., :1, :] - frame),
+    ):
+        moving = (outer >= 0) & (outer < num_frames) & (inner >= 0) & (inner < num_frames) & (inner != outer)
+        outer_index, inner_index = np.clip(outer, 0, num_frames - 1), np.clip(inner, 0, num_frames - 1)
+        outer_rotation = _gather_frames(local_quaternions, outer_index, -3)  # (..., 1, J, 4)
+        inner_rotation = _gather_frames(local_quaternions, inner_index, -3)
+        span = np.where(moving, np.abs(outer - inner), 1)[..., None]
+        turn = rotations.quaternion_multiply(outer_rotation, rotations.quaternion_invert(inner_rotation))
+        velocity = rotations.quaternion_to_axis_angle(turn) / span
+        steps = _damped_frames(np.maximum(beyond, 0))[..., None]  # (..., T, J, 1)
+        continued = rotations.quaternion_multiply(rotations.axis_angle_to_quaternion(velocity * steps), outer_rotation)
+        outside = moving & (beyond > 0)
+        quaternions = np.where(outside[..., None], continued, quaternions)
+
+        outer_root = _gather_frames(root_positions, outer_index[..., 0], -2)  # (..., 1, 3)
+        inner_root = _gather_frames(root_positions, inner_index[..., 0], -2)
+        continued_root = outer_root + (outer_root - inner_root) / span[..., 0, :] * steps[..., 0, :]
+        positions = np.where(outside[..., :1], continued_root, positions)
+    return positions, quaternions
+
+
+def _at_frame(index: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """index (..., T, J) read at frame (..., 1, J), which may lie outside 0..T-1 (then -1)."""
+    num_frames = index.shape[-2]
+    inside = (frame >= 0) & (frame < num_frames)
+    return np.where(inside, np.take_along_axis(index, np.clip(frame, 0, num_frames - 1), axis=-2), -1)
 
 
 def zero_velocity(

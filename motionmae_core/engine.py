@@ -3,7 +3,8 @@
 In-betweening, keyframe infill and prediction are all just a "known" mask
 (frames x joints) over a clip. ``fill_motion`` runs a baseline or a model
 over it; a model sees the clip, first filled by interpolation between the
-keys (the guess the model corrects), in overlapping windows of its own
+keys and damped extrapolation beyond them (the guess the model corrects,
+:func:`.baselines.first_guess`), in overlapping windows of its own
 length, each put in the canonical frame of that guess (:mod:`.framing`), and
 the windows are blended where they overlap. Known values come back bit-identical.
 
@@ -81,7 +82,7 @@ def fill_motion(motion: Motion, known: np.ndarray, method: str | MotionModel = "
         _check_skeleton(method.skeleton, motion.skeleton)
         # the first guess a model corrects, over the whole clip, so a window whose gap runs past its edge still
         # sees the key beyond it through the guess; it also gives every window values to frame itself by
-        root_positions, local_quaternions = baselines.interpolate_between_keys(
+        root_positions, local_quaternions = baselines.first_guess(
             motion.root_positions, motion.local_quaternions, known
         )
         root_positions, local_quaternions = _fill_with_model(method, root_positions, local_quaternions, known)

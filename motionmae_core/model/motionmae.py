@@ -40,7 +40,7 @@ from ..kinematics_torch import forward_kinematics
 from ..skeleton import Skeleton
 from .config import ModelConfig
 from .phase import PeriodicAutoencoder
-from .preparation import apply_transform, canonical_transform, interpolate_between_keys
+from .preparation import apply_transform, canonical_transform, first_guess
 
 FEATURES_PER_TOKEN = 9  # global position (3) + local 6D rotation (6)
 
@@ -361,7 +361,7 @@ class MotionMAE(nn.Module):
         guess, the ground truth) as (root positions, local quaternions) pairs, both in the
         canonical frame of the guess: what the engine would hand the model, and what it should
         give back."""
-        guess = interpolate_between_keys(root_positions, local_quaternions, known)
+        guess = first_guess(root_positions, local_quaternions, known)
         reference_frame = min(REFERENCE_FRAME, root_positions.shape[1] - 1)
         offset, turn = canonical_transform(guess[0], guess[1][:, :, 0], reference_frame)
         return apply_transform(*guess, offset, turn), apply_transform(root_positions, local_quaternions, offset, turn)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import torch
 
 from .. import rotations_torch
+from ..baselines import EXTRAPOLATION_DECAY
 from ..framing import FACING_AXIS
 
 
@@ -57,6 +58,50 @@ def interpolate_between_keys(
     )
     quaternions = torch.where(known[..., None], local_quaternions, quaternions)
     positions = torch.where(known[..., :1], root_positions, positions)
+    return positions, quaternions
+
+
+def first_guess(
+    root_positions: torch.Tensor, local_quaternions: torch.Tensor, known: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`motionmae_core.baselines.first_guess` in torch: interpolation between keys, and
+    beyond a joint's outermost keys the motion between its two outermost keys, slowing down."""
+    positions, quaternions = interpolate_between_keys(root_positions, local_quaternions, known)
+    frames = known.shape[1]
+    frame = torch.arange(frames, device=known.device)[:, None]
+    previous, following = previous_and_next_keys(known)
+    last, first = previous[:, -1:], following[:, :1]  # (B, 1, J)
+
+    def at_frame(index, at):
+        inside = (at >= 0) & (at < frames)
+        return torch.where(inside, torch.gather(index, 1, at.clamp(0, frames - 1)), -1)
+
+    def frames_of(values, index):
+        return torch.gather(values, 1, index[..., None].expand(*index.shape, values.shape[-1]))
+
+    decay = torch.tensor(EXTRAPOLATION_DECAY, dtype=local_quaternions.dtype, device=known.device)
+    for outer, inner, beyond in (
+        (last, at_frame(previous, last - 1), frame - last),
+        (first, at_frame(following, first + 1), first - frame),
+    ):
+        moving = (outer >= 0) & (outer < frames) & (inner >= 0) & (inner < frames) & (inner != outer)
+        outer_index, inner_index = outer.clamp(0, frames - 1), inner.clamp(0, frames - 1)
+        outer_rotation = frames_of(local_quaternions, outer_index)  # (B, 1, J, 4)
+        inner_rotation = frames_of(local_quaternions, inner_index)
+        span = torch.where(moving, (outer - inner).abs(), 1)[..., None].to(local_quaternions.dtype)
+        turn = rotations_torch.quaternion_multiply(outer_rotation, rotations_torch.quaternion_invert(inner_rotation))
+        velocity = rotations_torch.quaternion_to_axis_angle(turn) / span
+        steps = (decay * (1 - decay ** beyond.clamp_min(0)) / (1 - decay))[..., None]
+        continued = rotations_torch.quaternion_multiply(
+            rotations_torch.axis_angle_to_quaternion(velocity * steps), outer_rotation
+        )
+        outside = moving & (beyond > 0)
+        quaternions = torch.where(outside[..., None], continued, quaternions)
+
+        outer_root = frames_of(root_positions, outer_index[..., 0])  # (B, 1, 3)
+        inner_root = frames_of(root_positions, inner_index[..., 0])
+        continued_root = outer_root + (outer_root - inner_root) / span[:, :, 0] * steps[:, :, 0]
+        positions = torch.where(outside[..., :1], continued_root, positions)
     return positions, quaternions
 
 
