@@ -115,12 +115,16 @@ def _fill_with_model(model: MotionModel, root_positions, local_quaternions, know
     starts = _window_starts(num_frames, window)
     previous_key, next_key = baselines._previous_and_next_keys(known)
 
-    # pad short clips to one whole window with unknown frames that are thrown away afterwards
+    # pad short clips to one whole window with unknown frames that are thrown away afterwards; they hold the
+    # first guess beyond the last keys, as the padded part of a training window does
     padded_frames = max(num_frames, window)
     pad = padded_frames - num_frames
-    root_padded = np.concatenate([root_positions, np.repeat(root_positions[-1:], pad, axis=0)])
-    quaternions_padded = np.concatenate([local_quaternions, np.repeat(local_quaternions[-1:], pad, axis=0)])
     known_padded = np.concatenate([known, np.zeros((pad, num_joints), dtype=bool)])
+    root_padded, quaternions_padded = baselines.first_guess(
+        np.concatenate([root_positions, np.repeat(root_positions[-1:], pad, axis=0)]),
+        np.concatenate([local_quaternions, np.repeat(local_quaternions[-1:], pad, axis=0)]),
+        known_padded,
+    )
 
     frames = starts[:, None] + np.arange(window)  # (K, W)
     window_roots, window_quaternions, window_known = (

@@ -53,20 +53,62 @@ def test_model_windows_are_framed_and_blended_consistently():
     known[50:53, 2] = True  # one bone keyed where others are not
     model = EchoModel(motion.skeleton)
     filled = engine.fill_motion(motion, known, model)
-    expected_root, expected_quaternions = baselines.interpolate_between_keys(
-        motion.root_positions, motion.local_quaternions, known
-    )
+    expected_root, expected_quaternions = baselines.first_guess(motion.root_positions, motion.local_quaternions, known)
     assert model.calls >= 1
     np.testing.assert_allclose(filled.root_positions, expected_root, atol=1e-9)
     np.testing.assert_allclose(np.abs((filled.local_quaternions * expected_quaternions).sum(-1)), 1.0, atol=1e-9)
     assert np.array_equal(filled.local_quaternions[known], motion.local_quaternions[known])
 
 
-def test_short_clip_is_padded_to_one_window():
+def test_first_guess_continues_the_motion_beyond_the_outermost_keys():
+    """A joint turning at a steady rate, a root moving at a steady speed, keys at frames 10, 14, 20, 24:
+    beyond the keys the guess goes on at the rate between the two outermost keys, slowing by the decay
+    per frame; between the keys it is interpolation; a joint with one key holds it."""
+    frames, rate = 40, np.array([0.0, 0.05, 0.0])
+    quaternions = np.tile(rotations.axis_angle_to_quaternion(rate * np.arange(frames)[:, None])[:, None], (1, 2, 1))
+    root = np.stack([3.0 * np.arange(frames), np.full(frames, 90.0), np.zeros(frames)], -1)
+    known = np.zeros((frames, 2), dtype=bool)
+    known[[10, 14, 20, 24], 0] = True
+    known[10, 1] = True
+    guess_root, guess_quaternions = baselines.first_guess(root, quaternions, known)
+
+    decay = baselines.EXTRAPOLATION_DECAY
+    beyond = np.concatenate([np.arange(10, 0, -1), np.zeros(15), np.arange(1, 16)])
+    travelled = decay * (1 - decay**beyond) / (1 - decay)  # frames' worth of the last key's velocity
+    sign = np.where(np.arange(frames) < 10, -1.0, 1.0)
+    anchor = np.where(np.arange(frames) < 10, 10, 24)
+    inside = slice(10, 25)
+    expected_angle = np.where(beyond > 0, 0.05 * (anchor + sign * travelled), 0.05 * np.arange(frames))
+    angle = rotations.quaternion_to_axis_angle(guess_quaternions[:, 0])[:, 1]
+    np.testing.assert_allclose(angle, expected_angle, atol=1e-9)
+    np.testing.assert_allclose(guess_root[:, 0], np.where(beyond > 0, 3.0 * (anchor + sign * travelled), root[:, 0]))
+    _, interpolated = baselines.interpolate_between_keys(root, quaternions, known)
+    np.testing.assert_allclose(guess_quaternions[inside], interpolated[inside], atol=1e-12)
+    np.testing.assert_allclose(guess_quaternions[:, 1], np.broadcast_to(quaternions[10, 1], (frames, 4)), atol=1e-12)
+    assert travelled.max() < decay / (1 - decay)  # the motion comes to rest
+
+
+class RecordingModel(EchoModel):
+    def complete(self, root_positions, local_quaternions, known):
+        self.given = (root_positions.copy(), local_quaternions.copy(), known.copy())
+        return super().complete(root_positions, local_quaternions, known)
+
+
+def test_short_clip_is_padded_to_one_window_with_the_first_guess():
+    """The padded frames continue the motion beyond the last keys, as in a training window."""
     motion = make_motion(num_frames=30)
     known = every_kth_frame(30, 4, 7)
-    filled = engine.fill_motion(motion, known, EchoModel(motion.skeleton))
+    model = RecordingModel(motion.skeleton)
+    filled = engine.fill_motion(motion, known, model)
     assert filled.num_frames == 30
+    _, given_quaternions, given_known = model.given
+    assert given_known.shape == (1, 65, 4) and not given_known[0, 30:].any()
+    padded = np.concatenate([motion.local_quaternions, np.repeat(motion.local_quaternions[-1:], 35, axis=0)])
+    padded_known = np.concatenate([known, np.zeros((35, 4), dtype=bool)])
+    _, expected = baselines.first_guess(np.zeros((65, 3)), padded, padded_known)
+    # joints 1..3 are not turned by the canonical frame
+    np.testing.assert_allclose(np.abs((given_quaternions[0, :, 1:] * expected[:, 1:]).sum(-1)), 1.0, atol=1e-9)
+    assert not np.allclose(given_quaternions[0, 30:, 1:], given_quaternions[0, 29:30, 1:])
 
 
 def test_gap_longer_than_the_window_is_refused_with_its_frames():

@@ -204,12 +204,17 @@ def test_an_untrained_model_returns_its_first_guess():
 
 
 def test_training_prepares_windows_as_the_engine_does():
-    """preparation (torch, training) == baselines + framing (numpy, the engine), also for partial keys."""
+    """preparation (torch, training) == baselines + framing (numpy, the engine), also for partial keys,
+    single keys and the extrapolation beyond the outermost keys."""
     root, quaternions = smooth_motion(3)
     known = masking.keyframe_mask(3, FRAMES, 21, generator=torch.Generator().manual_seed(6))
     known[0, :, 3] = False  # a joint never keyed keeps what it has
-    guess_root, guess_quaternions = preparation.interpolate_between_keys(root.double(), quaternions.double(), known)
-    expected_root, expected_quaternions = baselines.interpolate_between_keys(
+    known[1, :, 4] = False
+    known[1, 30, 4] = True  # one key: held
+    known[2] = False
+    known[2, 20:30] = True  # prediction both ways
+    guess_root, guess_quaternions = preparation.first_guess(root.double(), quaternions.double(), known)
+    expected_root, expected_quaternions = baselines.first_guess(
         root.double().numpy(), quaternions.double().numpy(), known.numpy()
     )
     assert np.allclose(guess_root.numpy(), expected_root, atol=1e-9)

@@ -10,8 +10,10 @@ on the model's skeleton ("K"), or plain linear heads ("B").
 
 Our one departure from METHOD.md: a hidden token is not the mask embedding
 alone but the mask embedding added to the embedding of a first guess there,
-interpolation between the keys (what the engine already computes), and the
-decoder predicts corrections to that guess, starting from zero. A model
+interpolation between the keys and, beyond the outermost keys, the motion
+there slowing to a stop (``baselines.first_guess``, what the engine already
+computes), and the decoder predicts corrections to that guess, starting
+from zero. A model
 trained for an hour on a CPU then starts at interpolation's quality and
 learns what interpolation misses, instead of first having to learn to
 interpolate (session 1: the plain form stayed worse than interpolation on
@@ -249,8 +251,8 @@ class MotionMAE(nn.Module):
     def complete(self, root_positions, local_quaternions, known):
         """Fills a batch of windows in the canonical frame: root positions (B, T, 3), local
         quaternions (B, T, J, 4) and known (B, T, J) bool, numpy or torch, T <= window_length.
-        Where a value is not known it is the first guess the model corrects: interpolation
-        between keys (the engine's), put in the canonical frame with the rest. Returns
+        Where a value is not known it is the first guess the model corrects (the engine's
+        ``baselines.first_guess``), put in the canonical frame with the rest. Returns
         (root_positions, local_quaternions) of the same kind, dtype and shape; known values (the
         root position where joint 0 is known) come back unchanged."""
         as_numpy = isinstance(root_positions, np.ndarray)
