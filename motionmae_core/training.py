@@ -30,11 +30,11 @@ when present, and data-parallel under ``torchrun --nproc_per_node=N`` (DDP,
 gloo on the CPU): every process draws its own batches, so the batch size is
 per process; only rank 0 writes checkpoints and logs.
 
-The shipped ``small`` model, on 2 CPU cores (70 minutes in all; ``scripts/train_small.sh``)::
+The shipped ``small`` model, on 2 CPU cores (about 89 minutes in all; ``scripts/train_small.sh``)::
 
     python -m motionmae_core.training pae --data DIR --out runs/small --minutes 3
     python -m motionmae_core.training pretrain --data DIR --out runs/small --phase runs/small/pae.pt --minutes 20
-    python -m motionmae_core.training finetune --data DIR --out runs/small --init runs/small/pretrain.pt --minutes 45
+    python -m motionmae_core.training finetune --data DIR --out runs/small --init runs/small/pretrain.pt --minutes 65
 
 Our choices where METHOD.md leaves room: windows are 65 frames in both
 pre-training and fine-tuning (the paper pre-trains on 64), so one temporal

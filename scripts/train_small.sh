@@ -14,7 +14,7 @@ resume=$([ -f "$out/pretrain.pt" ] && echo --resume || true)
   --minutes "${PRETRAIN_MINUTES:-20}" --threads "$threads" --seed 0 $resume
 resume=$([ -f "$out/finetune.pt" ] && echo --resume || true)
 "$motionmae" train finetune --data "$data" --out "$out" --init "$out/pretrain.pt" \
-  --minutes "${FINETUNE_MINUTES:-45}" --threads "$threads" --seed 0 $resume
+  --minutes "${FINETUNE_MINUTES:-65}" --threads "$threads" --seed 0 $resume
 # what ships: the checkpoint without its optimizer state, and the torch-free export of it
 weights=${WEIGHTS_DIR:-motionmae_core/weights}
 mkdir -p "$weights"
