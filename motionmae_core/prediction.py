@@ -61,6 +61,7 @@ from tqdm import tqdm
 
 from . import baselines, framing, h36m, rotations
 from .benchmark import Method, Task, fill_task_batch
+from .provenance import provenance_line
 from .skeleton import Skeleton, forward_kinematics_quaternion
 from .windows import (
     CONTEXT_FRAMES,
@@ -447,6 +448,7 @@ def format_h36m_table(result: H36MResult) -> str:
         f"one sub-sequence only: {', '.join(single) or 'none'}",
         f"missing files: {', '.join(_names(test_set.missing, data_dir)) or 'none'}",
         f"MPJPE over {len(h36m.MPJPE_JOINTS)} joints; Euler error as Martinez et al. 2017",
+        provenance_line(),
     ]
     means = result.scores
     reference = means.get(REFERENCE_METHOD)
@@ -542,6 +544,7 @@ def format_bn2_prediction_table(result: BN2PredictionResult) -> str:
         f"Prediction on {result.data_dir}",
         f"split test: {result.num_windows} windows of {EVALUATION_WINDOW} frames (offset {EVALUATION_OFFSET}); "
         f"frames 0-{CONTEXT_FRAMES - 1} known, the rest predicted; centred on the known frames",
+        provenance_line(),
         "",
         f"{'MPJPE':<{width}} | {' '.join(f'{c:>8}' for c in columns)} | "
         f"{' '.join(f'{c:>6}' for c in columns)} (/ {REFERENCE_METHOD}); n-th predicted frame, data units",
