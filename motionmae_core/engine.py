@@ -80,12 +80,9 @@ def fill_motion(motion: Motion, known: np.ndarray, method: str | MotionModel = "
         root_positions, local_quaternions = BASELINES[method](motion.root_positions, motion.local_quaternions, known)
     else:
         _check_skeleton(method.skeleton, motion.skeleton)
-        # the first guess a model corrects, over the whole clip, so a window whose gap runs past its edge still
-        # sees the key beyond it through the guess; it also gives every window values to frame itself by
-        root_positions, local_quaternions = baselines.first_guess(
-            motion.root_positions, motion.local_quaternions, known
+        root_positions, local_quaternions = _fill_with_model(
+            method, motion.root_positions, motion.local_quaternions, known
         )
-        root_positions, local_quaternions = _fill_with_model(method, root_positions, local_quaternions, known)
 
     local_quaternions = _continuous_signs(local_quaternions, known)
     local_quaternions = np.where(known[..., None], motion.local_quaternions, local_quaternions)
@@ -115,8 +112,10 @@ def _fill_with_model(model: MotionModel, root_positions, local_quaternions, know
     starts = _window_starts(num_frames, window)
     previous_key, next_key = baselines._previous_and_next_keys(known)
 
-    # pad short clips to one whole window with unknown frames that are thrown away afterwards; they hold the
-    # first guess beyond the last keys, as the padded part of a training window does
+    # Short clips are padded to one whole window with unknown frames, thrown away afterwards. The first guess
+    # the model corrects is made over the whole (padded) clip, so a window whose gap runs past its edge still
+    # sees the key beyond it through the guess, and the padding holds the guess beyond the last keys, as the
+    # hidden tail of a training window does.
     padded_frames = max(num_frames, window)
     pad = padded_frames - num_frames
     known_padded = np.concatenate([known, np.zeros((pad, num_joints), dtype=bool)])

@@ -13,9 +13,8 @@ alone but the mask embedding added to the embedding of a first guess there,
 interpolation between the keys and, beyond the outermost keys, the motion
 there slowing to a stop (``baselines.first_guess``, what the engine already
 computes), and the decoder predicts corrections to that guess, starting
-from zero. A model
-trained for an hour on a CPU then starts at interpolation's quality and
-learns what interpolation misses, instead of first having to learn to
+from zero. A model trained for an hour on a CPU then starts at
+interpolation's quality and learns what interpolation misses, instead of first having to learn to
 interpolate (session 1: the plain form stayed worse than interpolation on
 short gaps and dense keys after 70 CPU minutes).
 

@@ -1,8 +1,8 @@
 """A window as the engine hands it to a model, made in torch for training.
 
 At inference the engine (numpy) fills every unknown value with a first guess,
-interpolation between keys and damped extrapolation beyond them, and puts each window in the canonical frame of
-that guess (:mod:`motionmae_core.framing`). Training does the same here, on
+interpolation between keys and damped extrapolation beyond them, and puts
+each window in the canonical frame of that guess (:mod:`motionmae_core.framing`). Training does the same here, on
 batches of ground-truth windows and their known masks, so that the model
 never learns from anything it will not have at inference: the centre and
 facing of a window come from the keys and the guess, not from the hidden
