@@ -10,9 +10,10 @@
    (``--masks prediction``: 10 frames known, the H36M-PRED model).
 
 Every window is first prepared as the engine prepares it at inference
-(:meth:`MotionMAE.prepare`): its unknown values replaced by interpolation
-between its keys, then put in the canonical frame of that guess, so neither
-the model's input nor the framing holds anything hidden.
+(:meth:`MotionMAE.prepare`): its unknown values replaced by the first guess
+(interpolation between its keys, damped extrapolation beyond them), then put
+in the canonical frame of that guess, so neither the model's input nor the
+framing holds anything hidden.
 
 Data: a folder of BVH files (Bandai-Namco-2 or LAFAN1 names; every 20th
 train file held out for validation) or, with ``--dataset h36m``, Human3.6M
