@@ -94,7 +94,10 @@ _STATIC_JOINTS = tuple(sorted(set(range(len(h36m.JOINT_NAMES))) - set(PREDICTION
 _MAO_DRAW_MARGIN, _MAO_FIRST_DRAW, _MAO_INPUT_FRAMES = 150, 16, 50
 _MARTINEZ_STD_THRESHOLD = 1e-4
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
-_CACHE_FORMAT = 1  # bump when what is cached (sequence_to_prediction_frames) changes
+_CACHE_FORMAT = 2  # bump when what is cached (sequence_to_prediction_frames) changes
+# 50 Hz -> 25 Hz keeps frames 0, 2, 4, ... (the test protocol); training also takes 1, 3, 5, ...: the
+# same motion sampled half a frame later, twice the windows at no cost to the protocol
+TEST_PHASE, TRAINING_PHASES = 0, (0, 1)
 
 BN2_PREDICTED_FRAMES = (10, 20, 30)  # reported frames after the 10 known ones
 
@@ -114,13 +117,13 @@ def to_h36m_skeleton(local_quaternions: np.ndarray) -> np.ndarray:
     return full
 
 
-def sequence_to_prediction_frames(sequence: np.ndarray, name: str = "") -> np.ndarray:
-    """A (T, 99) 50 Hz exponential-map sequence -> local quaternions (ceil(T/2), 21, 4) at 25 Hz with the
-    root zeroed, sign-continuous along time."""
+def sequence_to_prediction_frames(sequence: np.ndarray, name: str = "", phase: int = TEST_PHASE) -> np.ndarray:
+    """A (T, 99) 50 Hz exponential-map sequence -> local quaternions at 25 Hz (its frames ``phase``,
+    ``phase`` + 2, ...) with the root zeroed, sign-continuous along time."""
     static_columns = 3 + 3 * np.array(_STATIC_JOINTS)[:, None] + np.arange(3)
     if np.any(sequence[:, static_columns.ravel()] != 0.0):
         raise ValueError(f"{name or 'sequence'}: rotates a joint that is static in the Human3.6M release")
-    frames = sequence[::2].copy()
+    frames = sequence[phase::2].copy()
     frames[:, :6] = 0.0
     motion = h36m.h36m_sequence_to_motion(frames, frame_time=1.0 / FRAME_RATE_HZ, name=name)
     return motion.local_quaternions[:, PREDICTION_JOINTS]
@@ -131,6 +134,7 @@ def load_h36m_sequences(
     subjects: Iterable[int | str],
     actions: Iterable[str] | None = None,
     cache_dir: str | os.PathLike | None = None,
+    phase: int = TEST_PHASE,
 ) -> tuple[dict[tuple[str, str, int], np.ndarray], list[Path]]:
     """25 Hz local quaternions (T, 21, 4) of each existing ``S<k>/<action>_<sub>.txt``, by ``("S5", action,
     sub)``, and the paths that are missing (logged, never an error). Each subject's converted files are
@@ -144,7 +148,7 @@ def load_h36m_sequences(
         raise FileNotFoundError(f"{data_dir}: not a directory of Human3.6M subjects (S1, S5, ...)")
     sequences, missing = {}, []
     for subject in map(_subject_name, subjects):
-        subject_sequences = _load_subject(data_dir, subject, Path(cache_dir or default_cache_dir()))
+        subject_sequences = _load_subject(data_dir, subject, Path(cache_dir or default_cache_dir()), phase)
         for action in actions:
             for subaction in h36m.SUBACTIONS:
                 key = (subject, action, subaction)
@@ -171,13 +175,13 @@ def _names(paths: Iterable[Path], data_dir: Path) -> list[str]:
     return [str(path.relative_to(data_dir)) for path in paths]
 
 
-def _load_subject(data_dir: Path, subject: str, cache_dir: Path) -> dict[tuple[str, str, int], np.ndarray]:
+def _load_subject(data_dir: Path, subject: str, cache_dir: Path, phase: int) -> dict[tuple[str, str, int], np.ndarray]:
     keys = [(subject, action, sub) for action in h36m.ACTIONS for sub in h36m.SUBACTIONS]
     present = [key for key in keys if _sequence_path(data_dir, key).is_file()]
     stats = [(f"{key[1]}_{key[2]}", *_mtime_and_size(_sequence_path(data_dir, key))) for key in present]
     # the reader's source is part of the key, so a fix to the conversion invalidates old caches
     reader = hashlib.sha1(Path(h36m.__file__).read_bytes()).hexdigest()
-    payload = json.dumps([_CACHE_FORMAT, str((data_dir / subject).resolve()), reader, stats])
+    payload = json.dumps([_CACHE_FORMAT, str((data_dir / subject).resolve()), reader, stats, phase])
     cache_path = cache_dir / f"h36m-prediction-{subject}-{hashlib.sha1(payload.encode()).hexdigest()[:16]}.npz"
     if cache_path.exists():
         try:
@@ -189,7 +193,7 @@ def _load_subject(data_dir: Path, subject: str, cache_dir: Path) -> dict[tuple[s
     sequences = {}
     for key in present:
         path = _sequence_path(data_dir, key)
-        sequences[key] = sequence_to_prediction_frames(h36m.read_h36m_sequence(path), name=str(path))
+        sequences[key] = sequence_to_prediction_frames(h36m.read_h36m_sequence(path), str(path), phase)
     if sequences:
         cache_path.parent.mkdir(parents=True, exist_ok=True)
         temporary = cache_path.with_name(f"{cache_path.stem}.{os.getpid()}.tmp.npz")
@@ -234,14 +238,29 @@ def load_h36m_windows(
     offset: int,
     actions: Iterable[str] | None = None,
     cache_dir: str | os.PathLike | None = None,
+    phases: Iterable[int] = (TEST_PHASE,),
 ) -> MotionWindows:
     """Training (or validation) windows at 25 Hz on :func:`prediction_skeleton`: in every existing file
-    of ``subjects``, windows start at 0, offset, 2*offset, ... while start + window < frames. Root at
-    the origin with the identity rotation in every frame (already canonical; see the module notes).
-    The train split has about 152,000 frames; each window takes ``window`` * 0.7 KB."""
-    sequences, _ = load_h36m_sequences(data_dir, subjects, actions, cache_dir)
-    starts = {key: window_starts(len(frames), window, offset) for key, frames in sequences.items()}
-    return _windows_of(sequences, starts, window)
+    of ``subjects``, sampled at each of ``phases`` (0: the 50 Hz frames 0, 2, ...; 1: frames 1, 3, ...),
+    windows start at 0, offset, 2*offset, ... while start + window < frames. Root at the origin with
+    the identity rotation in every frame (already canonical; see the module notes). The train split
+    has about 152,000 frames per phase; each window takes ``window`` * 0.7 KB."""
+    phases, parts = tuple(phases), []
+    for phase in phases:
+        sequences, _ = load_h36m_sequences(data_dir, subjects, actions, cache_dir, phase)
+        starts = {key: window_starts(len(frames), window, offset) for key, frames in sequences.items()}
+        parts.append(_windows_of(sequences, starts, window))
+    if len(parts) == 1:
+        return parts[0]
+    file_counts = np.cumsum([0] + [len(part.files) for part in parts[:-1]])
+    return replace(
+        parts[0],
+        root_positions=np.concatenate([part.root_positions for part in parts]),
+        local_quaternions=np.concatenate([part.local_quaternions for part in parts]),
+        files=tuple(f"{name}@{phase}" for phase, part in zip(phases, parts) for name in part.files),
+        file_index=np.concatenate([part.file_index + first for part, first in zip(parts, file_counts)]),
+        start_frame=np.concatenate([part.start_frame for part in parts]),
+    )
 
 
 def mao_window_starts(frames_per_subsequence: dict[int, int], count: int = WINDOWS_PER_ACTION, seed: int = TEST_SEED):

@@ -94,7 +94,9 @@ class TrainingConfig:
     batch_size: int = 16  # per process
     learning_rate: float = 1e-3
     warmup_steps: int = 200
-    window_offset: int = 10  # frames between the starts of training windows
+    # frames between the starts of training windows: 2 gives five times the distinct windows of 10
+    # (session 3's H36M model fitted its 14,800 windows while S11 stood still)
+    window_offset: int = 2
     checkpoint_every: int = 500
     validate_every: int = 500
     phase_weight: float = 1.0  # the other losses weigh 1
@@ -186,7 +188,9 @@ def load_training_data(
     """The train split of ``data_dir`` in windows: a BVH folder with every 20th file held out for
     validation, or (``dataset="h36m"``) Human3.6M's train subjects with S11 for validation."""
     if dataset == H36M:
-        train = prediction.load_h36m_windows(data_dir, prediction.TRAIN_SUBJECTS, window, offset)
+        train = prediction.load_h36m_windows(
+            data_dir, prediction.TRAIN_SUBJECTS, window, offset, phases=prediction.TRAINING_PHASES
+        )
         kept_apart = prediction.load_h36m_windows(data_dir, prediction.VALIDATION_SUBJECTS, window, offset)
         validation_files = "subject " + ", ".join(prediction.VALIDATION_SUBJECTS)
         skeleton = train.skeleton

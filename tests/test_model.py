@@ -135,7 +135,7 @@ def test_every_decoder_gives_shapes_losses_and_gradients(decoder):
     assert (output.fk_positions is not None) == decoder.startswith("K")
 
     losses = model.losses(root, quaternions, known, phase_model)
-    expected = {"position", "rotation"} | ({"fk"} if "K" in decoder else set())
+    expected = {"position", "rotation", "velocity"} | ({"fk"} if "K" in decoder else set())
     expected |= {"phase"} if "P" in decoder else set()
     assert set(losses) == expected
     sum(losses.values()).backward()

@@ -383,8 +383,9 @@ class MotionMAE(nn.Module):
     ) -> dict[str, torch.Tensor]:
         """The unweighted losses of one batch of ground-truth windows under a known mask: L1 on the
         positions and the rotations (6D) of hidden tokens; for "K" L1 on the forward kinematics of
-        the completed motion where the known values do not fix it; for "+P" the mean squared error
-        between the frozen phase module's features of that motion and of the ground truth."""
+        the completed motion where the known values do not fix it; L1 on that motion's
+        frame-to-frame steps (the positions of "B" where not fixed); for "+P" the mean squared
+        error between the frozen phase module's features of that motion and of the ground truth."""
         output, rotation_6d, global_positions = self.reconstruct(root_positions, local_quaternions, known)
         hidden = ~known
         target_positions = self.normalise_positions(global_positions)
@@ -392,18 +393,20 @@ class MotionMAE(nn.Module):
             "position": masked_l1(self.normalise_positions(output.positions), target_positions, hidden),
             "rotation": masked_l1(output.rotation_6d, rotation_6d, hidden),
         }
+        fixed = self.positions_fixed(known)
         if self.config.uses_kinematics:
-            fixed = self.positions_fixed(known)
-            losses["fk"] = masked_l1(self.normalise_positions(output.fk_positions), target_positions, ~fixed)
+            motion_positions = output.fk_positions
+            losses["fk"] = masked_l1(self.normalise_positions(motion_positions), target_positions, ~fixed)
+        else:
+            motion_positions = torch.where(fixed[..., None], global_positions, output.positions)
+        # the frame-to-frame motion: an error that is small at every frame can still jitter
+        # between frames, which the position losses hardly see and an animator sees at once
+        motion_steps = torch.diff(self.normalise_positions(motion_positions), dim=1)
+        moved = ~(fixed[:, 1:] & fixed[:, :-1])
+        losses["velocity"] = masked_l1(motion_steps, torch.diff(target_positions, dim=1), moved)
         if self.config.uses_phase:
             if phase_model is None:
                 raise ValueError(f"decoder {self.config.decoder!r} needs the phase module for its loss")
-            if self.config.uses_kinematics:
-                motion_positions = output.fk_positions
-            else:
-                motion_positions = torch.where(
-                    self.positions_fixed(known)[..., None], global_positions, output.positions
-                )
             with torch.no_grad():
                 target_phase = phase_model.motion_phase_features(
                     global_positions, rotations_torch.rotation_6d_to_matrix(rotation_6d[:, :, 0])
