@@ -257,8 +257,8 @@ def load_h36m_windows(
         parts[0],
         root_positions=np.concatenate([part.root_positions for part in parts]),
         local_quaternions=np.concatenate([part.local_quaternions for part in parts]),
-        files=tuple(f"{name}@{phase}" for phase, part in zip(phases, parts) for name in part.files),
-        file_index=np.concatenate([part.file_index + first for part, first in zip(parts, file_counts)]),
+        files=tuple(f"{name}@{phase}" for phase, part in zip(phases, parts, strict=True) for name in part.files),
+        file_index=np.concatenate([part.file_index + first for part, first in zip(parts, file_counts, strict=True)]),
         start_frame=np.concatenate([part.start_frame for part in parts]),
     )
 
