@@ -86,11 +86,18 @@ def bench(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | None,
     type=click.Path(dir_okay=False, path_type=Path),
     help="Write {method: {metric: {ms: value}}}, per-action scores under each method's 'per_action'.",
 )
-def bench_h36m(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | None):
+@click.option(
+    "--subject",
+    default=prediction.TEST_SUBJECT,
+    show_default=True,
+    type=click.Choice([prediction.TEST_SUBJECT, *prediction.VALIDATION_SUBJECTS]),
+    help="Whose windows to score: the test subject, or the validation subject to choose between models.",
+)
+def bench_h36m(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | None, subject: str):
     """Score zero velocity (and checkpoints) on H36M-PRED: BENCHMARK.md section 3."""
     methods = _checkpoint_methods(checkpoints, prediction.baseline_methods(), frame_time=1.0 / prediction.FRAME_RATE_HZ)
     try:
-        result = prediction.run_h36m_benchmark(data_dir, methods)
+        result = prediction.run_h36m_benchmark(data_dir, methods, subject=subject)
     except (FileNotFoundError, ValueError) as error:
         raise click.ClickException(str(error)) from error
     click.echo(prediction.format_h36m_table(result))

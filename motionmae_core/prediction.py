@@ -441,12 +441,14 @@ def run_h36m_benchmark(
     methods: dict[str, Method] | None = None,
     cache_dir: str | os.PathLike | None = None,
     progress: bool = True,
+    subject: str = TEST_SUBJECT,
 ) -> H36MResult:
     """The whole H36M-PRED protocol on ``data_dir`` (the folder holding S1, S5, ...): zero velocity
-    followed by ``methods``, on the seeded S5 test windows."""
-    test_set = load_h36m_test_set(data_dir, cache_dir=cache_dir)
+    followed by ``methods``, on the seeded S5 test windows (or the same sampling on ``subject``, S11
+    to choose between models without looking at the test subject)."""
+    test_set = load_h36m_test_set(data_dir, subject, cache_dir=cache_dir)
     if not test_set.windows:
-        raise ValueError(f"{data_dir}: no {TEST_SUBJECT} file to test on")
+        raise ValueError(f"{data_dir}: no {test_set.subject} file to score on")
     return H36MResult(test_set, evaluate_h36m(test_set, _with_baselines(methods), progress=progress))
 
 
@@ -459,7 +461,7 @@ def format_h36m_table(result: H36MResult) -> str:
     lines = [
         f"H36M-PRED on {test_set.data_dir}",
         f"split: train {', '.join(TRAIN_SUBJECTS)}; validation {', '.join(VALIDATION_SUBJECTS)}; "
-        f"test {test_set.subject}. {FRAME_RATE_HZ} Hz, {OBSERVED_FRAMES} observed frames, "
+        f"test {TEST_SUBJECT}; scored on {test_set.subject}. {FRAME_RATE_HZ} Hz, {OBSERVED_FRAMES} observed frames, "
         f"{PREDICTED_FRAMES} predicted; root translation and rotation zeroed (Mao et al. 2020)",
         f"windows per action: {_counts_text(counts)} (seed {test_set.seed}, Mao et al.'s sampling)",
         f"actions covered: {len(test_set.actions)} of {len(h36m.ACTIONS)}; "

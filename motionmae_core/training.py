@@ -99,7 +99,9 @@ class TrainingConfig:
     window_offset: int = 2
     checkpoint_every: int = 500
     validate_every: int = 500
-    phase_weight: float = 1.0  # the other losses weigh 1
+    # the other losses weigh 1; at 1 the phase loss was the largest term of early fine-tuning
+    # (0.8 against 0.3 for FK) and the decoder ablation's +P models were the worst on short gaps
+    phase_weight: float = 0.1
     seed: int = 0
 
 

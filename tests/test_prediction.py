@@ -112,6 +112,22 @@ def test_training_windows_are_25hz_rootless_and_already_canonical(tmp_path):
     np.testing.assert_array_equal(cached.local_quaternions, prepared.local_quaternions)
 
 
+def test_training_windows_can_take_the_odd_50hz_frames_too(tmp_path):
+    sequence = write_sequence(tmp_path / "S1" / "eating_2.txt", 301)
+    cache = tmp_path / "cache"
+    both = prediction.load_h36m_windows(tmp_path, ["S1"], 35, 10, cache_dir=cache, phases=(0, 1))
+    even = prediction.load_h36m_windows(tmp_path, ["S1"], 35, 10, cache_dir=cache)
+    assert both.files == ("S1/eating_2@0", "S1/eating_2@1")
+    np.testing.assert_array_equal(both.local_quaternions[: len(even.start_frame)], even.local_quaternions)
+    odd = both.local_quaternions[len(even.start_frame) :]
+    assert len(odd) == len(windows.window_starts(150, 35, 10))  # 301 frames: 151 even, 150 odd
+    np.testing.assert_array_equal(both.file_index, np.repeat([0, 1], [len(even.start_frame), len(odd)]))
+    # the odd phase's second window, 5th frame: the 50 Hz file's frame 2 * (10 + 4) + 1
+    knee = prediction.PREDICTION_JOINTS.index(2)
+    expected = rotations.axis_angle_to_quaternion(-np.round(sequence[29, 9:12], 7))
+    np.testing.assert_allclose(np.abs(odd[1, 4, knee] @ expected), 1.0, atol=1e-9)
+
+
 def test_mpjpe_identical_is_zero_and_a_joint_offset_gives_its_share():
     positions = np.random.default_rng(0).normal(size=(4, 25, 32, 3))
     np.testing.assert_array_equal(prediction.mpjpe(positions, positions), 0.0)
@@ -221,6 +237,14 @@ def test_bench_h36m_prints_the_table_and_writes_the_bench_json(tmp_path, monkeyp
     junk.write_bytes(b"not a checkpoint")
     failed = CliRunner().invoke(group, ["bench-h36m", "--data", str(tmp_path / "dataset"), "--checkpoint", str(junk)])
     assert failed.exit_code != 0 and "junk.pt: not a readable MotionMAE checkpoint" in failed.output
+
+    # the validation subject, for choosing between models; it has no file here, which is said plainly
+    failed = CliRunner().invoke(group, ["bench-h36m", "--data", str(tmp_path / "dataset"), "--subject", "S11"])
+    assert failed.exit_code != 0 and "no S11 file to score on" in failed.output
+    write_sequence(tmp_path / "dataset" / "S11" / "walking_1.txt", 400)
+    scored = CliRunner().invoke(group, ["bench-h36m", "--data", str(tmp_path / "dataset"), "--subject", "S11"])
+    assert scored.exit_code == 0, scored.output
+    assert "test S5; scored on S11" in scored.output and "windows per action: 256" in scored.output
 
 
 @pytest.fixture(scope="module")
