@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from . import rotations_torch
-from .skeleton import Skeleton
+from .skeleton import MirrorSymmetry, Skeleton
 
 
 def forward_kinematics(
@@ -58,3 +58,17 @@ def global_to_local_quaternions(global_quaternions: torch.Tensor, skeleton: Skel
         rotations_torch.quaternion_invert(parent_quaternions), global_quaternions
     )
     return torch.cat([global_quaternions[..., :1, :], local[..., 1:, :]], dim=-2)
+
+
+def mirror_motion(
+    root_positions: torch.Tensor, local_quaternions: torch.Tensor, symmetry: MirrorSymmetry
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The mirror image of a motion, root positions (..., 3) and local quaternions (..., J, 4): left
+    and right joints swap, and every rotation and the root's path reflect through the symmetry's
+    plane. A rotation reflected through the plane normal to an axis keeps its turn about that axis
+    and reverses the other two, so the quaternion's other two vector components change sign."""
+    position_sign = torch.ones(3, dtype=root_positions.dtype, device=root_positions.device)
+    position_sign[symmetry.axis] = -1
+    quaternion_sign = torch.cat([torch.ones(1), -position_sign.cpu().to(torch.float64)]).to(local_quaternions)
+    partners = torch.as_tensor(symmetry.partners, device=local_quaternions.device)
+    return root_positions * position_sign, local_quaternions[..., partners, :] * quaternion_sign

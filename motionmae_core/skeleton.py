@@ -45,6 +45,47 @@ class Skeleton:
     def children(self, joint: int) -> list[int]:
         return [j for j, p in enumerate(self.parents) if p == joint]
 
+    def mirror_symmetry(self) -> MirrorSymmetry | None:
+        """How this skeleton maps onto its mirror image, or None where it does not: left and right
+        joints (by name) swap, and every joint's offset must be the reflection of its partner's
+        through one coordinate plane of the parents' frames. Human3.6M's skeleton is (the plane x = 0);
+        Bandai-Namco-2's is not (its right limbs' bone frames are turned against the left ones')."""
+        index = {name: joint for joint, name in enumerate(self.names)}
+        partners = np.array([index.get(_mirrored_name(name), -1) for name in self.names])
+        if np.any(partners < 0) or np.array_equal(partners, np.arange(self.num_joints)):
+            return None
+        partner_parents = np.where(self.parents[partners] < 0, -1, partners[self.parents[partners].clip(0)])
+        if not np.array_equal(partner_parents, self.parents):
+            return None
+        tolerance = 1e-3 * max(float(np.abs(self.offsets[1:]).max(initial=0.0)), 1e-9)
+        for axis in range(3):
+            reflected = self.offsets[partners].copy()
+            reflected[:, axis] *= -1
+            if np.abs(reflected[1:] - self.offsets[1:]).max(initial=0.0) <= tolerance:
+                return MirrorSymmetry(partners, axis)
+        return None
+
+
+@dataclass(frozen=True)
+class MirrorSymmetry:
+    """A skeleton's mirror image: ``partners[j]`` is joint j's counterpart (itself on the midline);
+    positions reflect through the plane where coordinate ``axis`` is zero."""
+
+    partners: np.ndarray  # (J,) int
+    axis: int
+
+
+_SIDES = (("Left", "Right"), ("left", "right"), ("_L", "_R"), (".L", ".R"), ("_l", "_r"), (".l", ".r"))
+
+
+def _mirrored_name(name: str) -> str:
+    for left, right in _SIDES:
+        if left in name:
+            return name.replace(left, right)
+        if right in name:
+            return name.replace(right, left)
+    return name
+
 
 @dataclass
 class Motion:

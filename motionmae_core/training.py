@@ -71,7 +71,7 @@ from .checkpoint import (
     phase_model_from_checkpoint,
     save_checkpoint,
 )
-from .kinematics_torch import forward_kinematics
+from .kinematics_torch import forward_kinematics, mirror_motion
 from .model import masking
 from .model.config import DECODERS, MODEL_SIZES, model_config
 from .model.motionmae import FeatureStatistics, MotionMAE
@@ -558,11 +558,18 @@ def _train_model(
     train, validation = data.train.to(processes.device), data.validation.to(processes.device)
     frames, joints = model.window_length, data.skeleton.num_joints
     draw_mask = masking.STAGE_MASKS[masks]
+    symmetry = data.skeleton.mirror_symmetry()
 
     def draw_batch(generator):
         index = torch.randint(len(train), (settings.batch_size,), generator=generator).to(processes.device)
         known = draw_mask(settings.batch_size, frames, joints, generator=generator).to(processes.device)
-        return train.root_positions[index], train.local_quaternions[index], known
+        root, quaternions = train.root_positions[index], train.local_quaternions[index]
+        if symmetry is not None:  # half the windows as their mirror image: twice the motion to learn from
+            mirrored = (torch.rand(settings.batch_size, generator=generator) < 0.5).to(processes.device)
+            mirror_root, mirror_quaternions = mirror_motion(root, quaternions, symmetry)
+            root = torch.where(mirrored[:, None, None], mirror_root, root)
+            quaternions = torch.where(mirrored[:, None, None, None], mirror_quaternions, quaternions)
+        return root, quaternions, known
 
     def validate():
         return validate_model(model, phase_model, validation, masks)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from motionmae_core import kinematics_torch, rotations
+from motionmae_core import kinematics_torch, rotations, rotations_torch
 from motionmae_core import skeleton as kinematics
 from motionmae_core.skeleton import Skeleton
 
@@ -89,3 +89,45 @@ def test_torch_forward_kinematics_is_differentiable(chain):
     positions[:, 4].sum().backward()
     assert torch.isfinite(local.grad).all() and local.grad[:, [0, 1, 3]].abs().sum() > 0
     assert local.grad[:, [2, 4, 5]].abs().sum() == 0  # the hand's position depends on its ancestors only
+
+
+def test_mirror_symmetry_of_the_human36m_and_bandai_namco_skeletons(bandai_dir):
+    from motionmae_core import bvh, prediction
+
+    symmetry = prediction.prediction_skeleton().mirror_symmetry()
+    names = prediction.prediction_skeleton().names
+    assert symmetry is not None and symmetry.axis == 0
+    assert names[symmetry.partners[names.index("LeftHand")]] == "RightHand"
+    assert names[symmetry.partners[names.index("Spine")]] == "Spine"
+    # Bandai-Namco-2 names its sides but turns its right bones' frames against the left ones'
+    bandai = bvh.read_bvh(next(bandai_dir.glob("*.bvh"))).skeleton
+    assert "Hand_L" in bandai.names and bandai.mirror_symmetry() is None
+
+
+def test_the_mirrored_motion_is_the_reflection_of_the_motion():
+    rng = np.random.default_rng(7)
+    arm = rng.normal(size=3) * 10
+    mirrored_arm = arm * [-1.0, 1.0, 1.0]
+    skeleton = Skeleton(
+        names=("Hips", "Spine", "LeftArm", "LeftHand", "RightArm", "RightHand"),
+        parents=[-1, 0, 1, 2, 1, 4],
+        offsets=[[0, 0, 0], [0, 10, 0], arm, [0, 20, 0], mirrored_arm, [0, 20, 0]],
+    )
+    symmetry = skeleton.mirror_symmetry()
+    assert symmetry is not None and symmetry.axis == 0 and list(symmetry.partners) == [0, 1, 4, 5, 2, 3]
+    quaternions = torch.as_tensor(rotations.normalize_quaternion(rng.normal(size=(5, 6, 4))))
+    root = torch.as_tensor(rng.normal(size=(5, 3)) * 50)
+    mirror_root, mirror_quaternions = kinematics_torch.mirror_motion(root, quaternions, symmetry)
+    offsets = torch.as_tensor(skeleton.offsets)
+    _, positions = kinematics_torch.forward_kinematics(
+        rotations_torch.quaternion_to_matrix(quaternions), root, skeleton.parents, offsets
+    )
+    _, mirror_positions = kinematics_torch.forward_kinematics(
+        rotations_torch.quaternion_to_matrix(mirror_quaternions), mirror_root, skeleton.parents, offsets
+    )
+    reflected = positions[:, symmetry.partners] * torch.tensor([-1.0, 1.0, 1.0], dtype=positions.dtype)
+    torch.testing.assert_close(mirror_positions, reflected)
+    # twice is the motion itself
+    twice = kinematics_torch.mirror_motion(mirror_root, mirror_quaternions, symmetry)
+    torch.testing.assert_close(twice[0], root)
+    torch.testing.assert_close(twice[1], quaternions)
