@@ -43,7 +43,11 @@ embedding matches the 65-frame evaluation windows; the peak learning rate is
 1e-3 rather than the paper's 1e-4 (in 150-step trials of the small model 1e-3
 beat both 1e-4 and 3e-3), warmed up over 200 steps; batches are drawn at
 random with replacement, seeded per step and process, so a resumed run draws
-what the uninterrupted run would have.
+what the uninterrupted run would have. Training windows start every 2 frames
+(Human3.6M: at both 25 Hz phases of the 50 Hz files), and where the skeleton
+is mirror-symmetric (Human3.6M's) half of each batch is mirrored. Besides
+METHOD.md's losses an L1 on the frame-to-frame steps of the completed motion
+keeps short gaps from jittering, and the phase loss weighs 0.1.
 """
 
 from __future__ import annotations
