@@ -9,14 +9,18 @@ from pathlib import Path
 
 
 def git_commit() -> str:
-    """The checkout's commit (with '+changes' when the tree differs from it), or 'unknown'."""
+    """The checkout's commit (with '+changes' when the tree differs from it outside docs/results/,
+    where the tables being written go), or 'unknown'."""
     repo = Path(__file__).resolve().parents[1]
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "--short=12", "HEAD"], cwd=repo, capture_output=True, text=True, check=True
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo, capture_output=True, text=True
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":!docs/results"],
+            cwd=repo,
+            capture_output=True,
+            text=True,
         ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
