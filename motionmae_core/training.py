@@ -31,7 +31,7 @@ when present, and data-parallel under ``torchrun --nproc_per_node=N`` (DDP,
 gloo on the CPU): every process draws its own batches, so the batch size is
 per process; only rank 0 writes checkpoints and logs.
 
-The shipped ``small`` model, on 2 CPU cores (about 89 minutes in all; ``scripts/train_small.sh``)::
+The shipped ``small`` model, on 2 CPU cores (about 90 minutes in all; ``scripts/train_small.sh``)::
 
     python -m motionmae_core.training pae --data DIR --out runs/small --minutes 3
     python -m motionmae_core.training pretrain --data DIR --out runs/small --phase runs/small/pae.pt --minutes 20
