@@ -69,6 +69,6 @@ def mirror_motion(
     and reverses the other two, so the quaternion's other two vector components change sign."""
     position_sign = torch.ones(3, dtype=root_positions.dtype, device=root_positions.device)
     position_sign[symmetry.axis] = -1
-    quaternion_sign = torch.cat([torch.ones(1), -position_sign.cpu().to(torch.float64)]).to(local_quaternions)
+    quaternion_sign = torch.cat([position_sign.new_ones(1), -position_sign]).to(local_quaternions)
     partners = torch.as_tensor(symmetry.partners, device=local_quaternions.device)
     return root_positions * position_sign, local_quaternions[..., partners, :] * quaternion_sign

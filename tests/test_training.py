@@ -172,7 +172,7 @@ def test_human36m_pretrain_then_prediction_finetune(h36m_dir, tmp_path):
     K (no phase module needed), fine-tuned on the prediction masks alone; the model runs through
     the engine on H36M-PRED test windows."""
     out = tmp_path / "h36m"
-    fast = {"checkpoint_every": 100, "validate_every": 100, "warmup_steps": 1}
+    fast = {"checkpoint_every": 100, "validate_every": 100, "warmup_steps": 1, "window_offset": 10}
     settings = TrainingConfig(steps=2, batch_size=4, **fast)
     training.pretrain(h36m_dir, out, size="tiny", decoder="K", window=35, settings=settings, dataset="h36m")
     record = training.finetune(
