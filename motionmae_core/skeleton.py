@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import rotations
+from . import bone_names, rotations
 
 
 @dataclass(frozen=True)
@@ -47,11 +47,19 @@ class Skeleton:
 
     def mirror_symmetry(self) -> MirrorSymmetry | None:
         """How this skeleton maps onto its mirror image, or None where it does not: left and right
-        joints (by name) swap, and every joint's offset must be the reflection of its partner's
-        through one coordinate plane of the parents' frames. Human3.6M's skeleton is (the plane x = 0);
-        Bandai-Namco-2's is not (its right limbs' bone frames are turned against the left ones')."""
-        index = {name: joint for joint, name in enumerate(self.names)}
-        partners = np.array([index.get(_mirrored_name(name), -1) for name in self.names])
+        joints (their sides as :func:`.bone_names.split_name` reads them) swap, and every joint's
+        offset must be the reflection of its partner's through one coordinate plane of the parents'
+        frames. Human3.6M's skeleton is (the plane x = 0); Bandai-Namco-2's is not (its right limbs'
+        bone frames are turned against the left ones')."""
+        split = [bone_names.split_name(name) for name in self.names]
+        by_side = {(tuple(words), side, number): joint for joint, (words, side, number) in enumerate(split)}
+        opposite = {"L": "R", "R": "L"}
+        partners = np.array(
+            [
+                joint if side is None else by_side.get((tuple(words), opposite[side], number), -1)
+                for joint, (words, side, number) in enumerate(split)
+            ]
+        )
         if np.any(partners < 0) or np.array_equal(partners, np.arange(self.num_joints)):
             return None
         partner_parents = np.where(self.parents[partners] < 0, -1, partners[self.parents[partners].clip(0)])
@@ -73,18 +81,6 @@ class MirrorSymmetry:
 
     partners: np.ndarray  # (J,) int
     axis: int
-
-
-_SIDES = (("Left", "Right"), ("left", "right"), ("_L", "_R"), (".L", ".R"), ("_l", "_r"), (".l", ".r"))
-
-
-def _mirrored_name(name: str) -> str:
-    for left, right in _SIDES:
-        if left in name:
-            return name.replace(left, right)
-        if right in name:
-            return name.replace(right, left)
-    return name
 
 
 @dataclass
