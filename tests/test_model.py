@@ -298,6 +298,8 @@ def test_motion_curves_do_not_depend_on_heading():
     torch.testing.assert_close(curves[0], curves[1], atol=1e-3, rtol=1e-4)
     features = phase_model.motion_phase_features(positions, matrices[..., 0, :, :])
     assert features.shape == (2, FRAMES - phase_model.config.window, 2 * phase_model.config.channels)
+    every_other = phase_model.motion_phase_features(positions, matrices[..., 0, :, :], every=2)
+    torch.testing.assert_close(every_other, features[:, ::2])
 
 
 def test_spectral_parameters_of_a_sine_are_its_amplitude_frequency_and_bias():

@@ -44,6 +44,7 @@ from .phase import PeriodicAutoencoder
 from .preparation import apply_transform, canonical_transform, first_guess
 
 FEATURES_PER_TOKEN = 9  # global position (3) + local 6D rotation (6)
+PHASE_LOSS_EVERY = 2  # frames between the centres of the phase loss's windows
 
 
 @dataclass
@@ -407,10 +408,14 @@ class MotionMAE(nn.Module):
         if self.config.uses_phase:
             if phase_model is None:
                 raise ValueError(f"decoder {self.config.decoder!r} needs the phase module for its loss")
+            # every other frame's window: the windows overlap all but a frame, and the convolutions
+            # of every frame's were a seventh of a training step for a loss that weighs 0.1
             with torch.no_grad():
                 target_phase = phase_model.motion_phase_features(
-                    global_positions, rotations_torch.rotation_6d_to_matrix(rotation_6d[:, :, 0])
+                    global_positions, rotations_torch.rotation_6d_to_matrix(rotation_6d[:, :, 0]), PHASE_LOSS_EVERY
                 )
-            phase = phase_model.motion_phase_features(motion_positions, output.global_rotations[:, :, 0])
+            phase = phase_model.motion_phase_features(
+                motion_positions, output.global_rotations[:, :, 0], PHASE_LOSS_EVERY
+            )
             losses["phase"] = F.mse_loss(phase, target_phase)
         return losses

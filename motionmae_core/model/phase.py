@@ -123,10 +123,13 @@ class PeriodicAutoencoder(nn.Module):
         normalised = self.normalise(windows)
         return F.mse_loss(self.decode(self.encode(normalised)), normalised)
 
-    def motion_phase_features(self, global_positions: torch.Tensor, root_rotations: torch.Tensor) -> torch.Tensor:
+    def motion_phase_features(
+        self, global_positions: torch.Tensor, root_rotations: torch.Tensor, every: int = 1
+    ) -> torch.Tensor:
         """Global positions (B, T, J, 3) and root rotation matrices (B, T, 3, 3) -> phase features
-        (B, T - window, 2C), one per frame whose whole window of velocities lies inside the clip."""
+        (B, centres, 2C) of every ``every``-th frame whose whole window of velocities lies inside
+        the clip (``every`` = 1: T - window centres)."""
         curves = motion_curves(global_positions, root_rotations)
-        windows = curves.unfold(1, self.config.window, 1)  # (B, centres, J * 3, window)
+        windows = curves.unfold(1, self.config.window, every)  # (B, centres, J * 3, window)
         features = self.encode(self.normalise(windows.flatten(0, 1))).features()
         return features.unflatten(0, windows.shape[:2])
