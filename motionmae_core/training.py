@@ -41,8 +41,8 @@ Our choices where METHOD.md leaves room: windows are 65 frames in both
 pre-training and fine-tuning (the paper pre-trains on 64), so one temporal
 embedding matches the 65-frame evaluation windows; the peak learning rate is
 1e-3 rather than the paper's 1e-4 (in 150-step trials of the small model 1e-3
-beat both 1e-4 and 3e-3), 2e-3 in fine-tuning (better than 1e-3 after 12
-minutes), warmed up over 200 steps; batches are drawn at
+beat both 1e-4 and 3e-3; at 2e-3 the 65-minute fine-tuning's loss rose over
+its first 600 steps), warmed up over 200 steps; batches are drawn at
 random with replacement, seeded per step and process, so a resumed run draws
 what the uninterrupted run would have. Training windows start every 2 frames
 (Human3.6M: at both 25 Hz phases of the 50 Hz files), and where the skeleton
@@ -113,9 +113,7 @@ class TrainingConfig:
 STAGE_DEFAULTS = {
     "pae": TrainingConfig(batch_size=64, warmup_steps=100, window_offset=20),
     "pretrain": TrainingConfig(),
-    # 2e-3 beat 1e-3 after 12 minutes of fine-tuning the session-4 pre-training (in-betweening L2P
-    # at 15 frames 0.670 against 0.698 of interpolation's)
-    "finetune": TrainingConfig(learning_rate=2e-3),
+    "finetune": TrainingConfig(),
 }
 
 

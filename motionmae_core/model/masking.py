@@ -12,8 +12,10 @@ import torch
 
 CONTEXT_FRAMES = 10  # LAFAN1 in-betweening: frames 0..9 known, then the transition, then the target
 TRANSITION_LENGTHS = (5, 45)
-# fine-tuning mixture: one model serves in-betweening, keyframe infill and prediction
-FINETUNE_MIXTURE = {"inbetweening": 0.45, "keyframes": 0.4, "prediction": 0.15}
+# fine-tuning mixture: one model serves in-betweening, keyframe infill and prediction; prediction
+# needs the fewest windows (0.14x zero velocity's error at 30 frames with 15 %, in-betweening 0.47x
+# interpolation's with 45 %)
+FINETUNE_MIXTURE = {"inbetweening": 0.55, "keyframes": 0.35, "prediction": 0.1}
 
 
 def random_mask(batch: int, frames: int, joints: int, ratio: float = 0.5, generator=None) -> torch.Tensor:
