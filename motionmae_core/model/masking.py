@@ -12,10 +12,10 @@ import torch
 
 CONTEXT_FRAMES = 10  # LAFAN1 in-betweening: frames 0..9 known, then the transition, then the target
 TRANSITION_LENGTHS = (5, 45)
-# fine-tuning mixture: one model serves in-betweening, keyframe infill and prediction; prediction
-# needs the fewest windows (0.14x zero velocity's error at 30 frames with 15 %, in-betweening 0.47x
-# interpolation's with 45 %)
-FINETUNE_MIXTURE = {"inbetweening": 0.55, "keyframes": 0.35, "prediction": 0.1}
+# fine-tuning mixture: one model serves in-betweening, keyframe infill and prediction; a model
+# fine-tuned on 55 / 35 / 10 (session 5) had 1-4 % less in-betweening L2P but 2-5 % more keyframe
+# L2P and 1-2 % more prediction error than the shipped one, which these made
+FINETUNE_MIXTURE = {"inbetweening": 0.45, "keyframes": 0.4, "prediction": 0.15}
 
 
 def random_mask(batch: int, frames: int, joints: int, ratio: float = 0.5, generator=None) -> torch.Tensor:
