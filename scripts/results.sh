@@ -16,4 +16,5 @@ mkdir -p "$out"
 "$motionmae" bench --data "$data" --checkpoint "$model" --protocol prediction --json "$out/bn2_prediction.json" \
   | tee "$out/bn2_prediction.txt"
 "$motionmae" bench-h36m --data "$cache/h3.6m/dataset" --checkpoint "$h36m_model" --json "$out/h36m_pred.json" | tee "$out/h36m_pred.txt"
-"$motionmae" bench-speed --checkpoint "$model" --blender | tee "$out/speed.txt"
+# from the table's first line: Blender's BVH importer prints to stdout too
+"$motionmae" bench-speed --checkpoint "$model" --blender | sed -n '/^SPEED/,$p' | tee "$out/speed.txt"
