@@ -135,12 +135,13 @@ def training_speed(
     generator = torch.Generator().manual_seed(0)
     frames, joints = config.window_length, skeleton.num_joints
     batches = [
-        (*synthetic_windows(batch_size, frames, joints, generator), masking.finetune_mask(batch_size, frames, joints))
+        (*synthetic_windows(batch_size, frames, joints, generator), *masking.finetune_mask(batch_size, frames, joints))
         for _ in range(min(4, warmup + steps))
     ]
 
     def step(index: int) -> None:
-        losses = model.losses(*batches[index % len(batches)], phase_model if config.uses_phase else None)
+        root, quaternions, known, scored = batches[index % len(batches)]
+        losses = model.losses(root, quaternions, known, phase_model if config.uses_phase else None, scored)
         optimizer.zero_grad(set_to_none=True)
         sum(losses.values()).backward()
         optimizer.step()

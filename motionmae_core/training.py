@@ -298,8 +298,8 @@ class _StageLoss(nn.Module):
         self.model = model
         self.phase_model = phase_model
 
-    def forward(self, root_positions, local_quaternions, known):
-        return self.model.losses(root_positions, local_quaternions, known, self.phase_model)
+    def forward(self, root_positions, local_quaternions, known, scored):
+        return self.model.losses(root_positions, local_quaternions, known, self.phase_model, scored)
 
 
 class _PhaseLoss(nn.Module):
@@ -487,7 +487,7 @@ def train_phase_module(
 
 
 # ----- stages 2 and 3: MotionMAE -----
-def _validation_masks(masks: str, batch: int, frames: int, joints: int) -> torch.Tensor:
+def _validation_masks(masks: str, batch: int, frames: int, joints: int) -> tuple[torch.Tensor, torch.Tensor]:
     return masking.STAGE_MASKS[masks](batch, frames, joints, generator=torch.Generator().manual_seed(VALIDATION_SEED))
 
 
@@ -518,7 +518,7 @@ def validate_model(model: MotionMAE, phase_model, validation: WindowData, masks:
     model.eval()
     count, frames, joints = validation.local_quaternions.shape[:3]
     device = validation.root_positions.device
-    stage_known = _validation_masks(masks, count, frames, joints).to(device)
+    stage_known, stage_scored = (mask.to(device) for mask in _validation_masks(masks, count, frames, joints))
     tasks = validation_tasks(frames)
     sums = {}
 
@@ -529,7 +529,8 @@ def validate_model(model: MotionMAE, phase_model, validation: WindowData, masks:
         part = slice(start, start + VALIDATION_CHUNK)
         root, quaternions = validation.root_positions[part], validation.local_quaternions[part]
         windows = root.shape[0]
-        for name, value in model.losses(root, quaternions, stage_known[part], phase_model).items():
+        losses = model.losses(root, quaternions, stage_known[part], phase_model, stage_scored[part])
+        for name, value in losses.items():
             add(f"validation_{name}", value, windows)
         for name, (mask, scored) in tasks.items():
             known = mask(windows, frames, joints).to(device)
@@ -567,14 +568,16 @@ def _train_model(
 
     def draw_batch(generator):
         index = torch.randint(len(train), (settings.batch_size,), generator=generator).to(processes.device)
-        known = draw_mask(settings.batch_size, frames, joints, generator=generator).to(processes.device)
+        known, scored = (
+            mask.to(processes.device) for mask in draw_mask(settings.batch_size, frames, joints, generator=generator)
+        )
         root, quaternions = train.root_positions[index], train.local_quaternions[index]
         if symmetry is not None:  # half the windows as their mirror image: twice the motion to learn from
             mirrored = (torch.rand(settings.batch_size, generator=generator) < 0.5).to(processes.device)
             mirror_root, mirror_quaternions = mirror_motion(root, quaternions, symmetry)
             root = torch.where(mirrored[:, None, None], mirror_root, root)
             quaternions = torch.where(mirrored[:, None, None, None], mirror_quaternions, quaternions)
-        return root, quaternions, known
+        return root, quaternions, known, scored
 
     def validate():
         return validate_model(model, phase_model, validation, masks)

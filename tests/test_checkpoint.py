@@ -47,7 +47,7 @@ def test_round_trip_gives_identical_outputs(saved):
     assert np.array_equal(loaded.skeleton.parents, model.skeleton.parents)
     assert np.array_equal(loaded.skeleton.offsets, model.skeleton.offsets)
     root, quaternions = smooth_motion(2)
-    known = masking.finetune_mask(2, FRAMES, 21, generator=torch.Generator().manual_seed(0))
+    known, _ = masking.finetune_mask(2, FRAMES, 21, generator=torch.Generator().manual_seed(0))
     expected = model.complete(root, quaternions, known)
     actual = loaded.complete(root, quaternions, known)
     assert torch.equal(expected[0], actual[0]) and torch.equal(expected[1], actual[1])

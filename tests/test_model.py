@@ -109,8 +109,8 @@ def test_keyframe_mask_keys_first_last_and_uneven_gaps_with_partial_keys():
     assert 0.4 < some_joints < 0.6
 
 
-def test_finetune_mask_mixes_every_pattern():
-    known = masking.finetune_mask(300, FRAMES, 21, generator=torch.Generator().manual_seed(5))
+def test_finetune_mask_mixes_every_pattern_and_scores_all_but_inbetweening_padding():
+    known, scored = masking.finetune_mask(300, FRAMES, 21, generator=torch.Generator().manual_seed(5))
     per_frame = known.any(-1)
     last_keyed = per_frame[:, -1]  # only keyframe masks key the last frame
     prefix = (per_frame == (torch.arange(FRAMES) < per_frame.sum(1, keepdim=True))).all(1)
@@ -120,13 +120,34 @@ def test_finetune_mask_mixes_every_pattern():
     for name, probability in masking.FINETUNE_MIXTURE.items():
         assert abs(kinds[name].float().mean().item() - probability) < 0.1
 
+    inbetweening = kinds["inbetweening"]
+    assert scored[~inbetweening].all()  # keys and prediction: every token counts
+    target = 10 + per_frame[inbetweening, 10:].int().argmax(1)
+    expected = torch.arange(FRAMES) <= target[:, None]
+    assert torch.equal(scored[inbetweening], expected[..., None].expand(-1, -1, 21))
+
+
+def test_unscored_tokens_do_not_reach_the_losses():
+    model, phase_model = make_model("K")
+    root, quaternions = smooth_motion(2)
+    known = masking.inbetweening_mask(2, FRAMES, 21, (15, 15))
+    scored = masking.up_to_last_key(known)
+    losses = model.losses(root, quaternions, known, scored=scored)
+    # other motion after the target changes nothing that is scored
+    changed = quaternions.clone()
+    changed[:, 30:] = rotations_torch.axis_angle_to_quaternion(torch.full_like(quaternions[:, 30:, :, :3], 0.7))
+    changed_losses = model.losses(root, changed, known, scored=scored)
+    for name, value in losses.items():
+        torch.testing.assert_close(changed_losses[name], value)
+    assert model.losses(root, changed, known)["fk"] != model.losses(root, quaternions, known)["fk"]
+
 
 # ----- the network -----
 @pytest.mark.parametrize("decoder", DECODERS)
 def test_every_decoder_gives_shapes_losses_and_gradients(decoder):
     model, phase_model = make_model(decoder)
     root, quaternions = smooth_motion(3)
-    known = masking.finetune_mask(3, FRAMES, 21)
+    known, _ = masking.finetune_mask(3, FRAMES, 21)
     rotation_6d, positions = model.motion_features(root, quaternions)
     output = model(root, rotation_6d, positions, known)
     assert output.positions.shape == (3, FRAMES, 21, 3)
@@ -180,7 +201,7 @@ def test_hidden_ground_truth_never_reaches_the_model():
     tokens is only ever a target."""
     model, _ = make_model("K")
     root, quaternions = smooth_motion(2)
-    known = masking.finetune_mask(2, FRAMES, 21, generator=torch.Generator().manual_seed(4))
+    known, _ = masking.finetune_mask(2, FRAMES, 21, generator=torch.Generator().manual_seed(4))
     other_root, other_quaternions = smooth_motion(2, seed=9)
     noisy_root = torch.where(known[..., :1], root, other_root + 50)
     noisy_quaternions = torch.where(known[..., None], quaternions, other_quaternions)
@@ -247,7 +268,7 @@ def test_complete_keeps_known_values_and_returns_numpy_for_numpy():
     root, quaternions = smooth_motion(2)
     root = root.double().numpy()
     quaternions = quaternions.double().numpy()
-    known = masking.finetune_mask(2, FRAMES, 21, generator=torch.Generator().manual_seed(0)).numpy()
+    known = masking.finetune_mask(2, FRAMES, 21, generator=torch.Generator().manual_seed(0))[0].numpy()
     known[0, 30, [3, 7, 12]] = True  # partial keys
     filled_root, filled = model.complete(root, quaternions, known)
     assert isinstance(filled, np.ndarray) and filled.dtype == np.float64 and filled.shape == quaternions.shape

@@ -4,6 +4,11 @@ Pre-training hides every (frame, joint) token independently; fine-tuning
 uses the patterns the model meets at inference: in-betweening (LAFAN1
 protocol), prediction, and an animator's sparse, uneven keys. Every function
 draws from the given generator, so a seeded generator gives the same masks.
+
+A training stage's masks (:data:`STAGE_MASKS`) come with a second mask, the
+tokens whose errors the losses count: all of them, except the frames after
+an in-betweening window's target, which stand for the padding an engine
+adds to a short clip and throws away.
 """
 
 from __future__ import annotations
@@ -71,13 +76,34 @@ def keyframe_mask(
     return keyed[:, :, None] & (~partial | joint_keyed)
 
 
-def finetune_mask(batch: int, frames: int, joints: int, generator=None) -> torch.Tensor:
-    """Per window, one pattern of :data:`FINETUNE_MIXTURE`, drawn with its probability."""
+def up_to_last_key(known: torch.Tensor) -> torch.Tensor:
+    """(B, T, J) bool: the frames at or before the last frame where anything is known."""
+    frame = torch.arange(known.shape[1], device=known.device)
+    last_key = torch.where(known.any(-1), frame, -1).amax(dim=1, keepdim=True)
+    return (frame <= last_key)[..., None].expand_as(known)
+
+
+def finetune_mask(batch: int, frames: int, joints: int, generator=None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per window, one pattern of :data:`FINETUNE_MIXTURE`, drawn with its probability: the known
+    mask and the scored one (everything but an in-betweening window's frames after its target)."""
     patterns = {"inbetweening": inbetweening_mask, "keyframes": keyframe_mask, "prediction": prediction_mask}
     masks = torch.stack([patterns[name](batch, frames, joints, generator=generator) for name in FINETUNE_MIXTURE])
     probabilities = torch.tensor(list(FINETUNE_MIXTURE.values()))
     kind = torch.multinomial(probabilities, batch, replacement=True, generator=generator)
-    return masks[kind, torch.arange(batch)]
+    known = masks[kind, torch.arange(batch)]
+    inbetweening = kind == list(FINETUNE_MIXTURE).index("inbetweening")
+    scored = torch.where(inbetweening[:, None, None], up_to_last_key(known), True)
+    return known, scored
+
+
+def everything_scored(mask_function):
+    """A stage's mask function from a known-mask function whose every token counts in the losses."""
+
+    def stage_masks(batch: int, frames: int, joints: int, generator=None) -> tuple[torch.Tensor, torch.Tensor]:
+        known = mask_function(batch, frames, joints, generator=generator)
+        return known, torch.ones_like(known)
+
+    return stage_masks
 
 
 def first_frames_known(batch: int, frames: int, joints: int, generator=None) -> torch.Tensor:
@@ -86,6 +112,10 @@ def first_frames_known(batch: int, frames: int, joints: int, generator=None) -> 
     return prediction_mask(batch, frames, joints, (CONTEXT_FRAMES, CONTEXT_FRAMES), generator)
 
 
-# the masks of each training stage: ``pretrain``, then ``mixture`` (the shipped model: in-betweening,
-# keys and prediction) or ``prediction`` (a model for the prediction benchmarks alone)
-STAGE_MASKS = {"pretrain": random_mask, "mixture": finetune_mask, "prediction": first_frames_known}
+# the (known, scored) masks of each training stage: ``pretrain``, then ``mixture`` (the shipped model:
+# in-betweening, keys and prediction) or ``prediction`` (a model for the prediction benchmarks alone)
+STAGE_MASKS = {
+    "pretrain": everything_scored(random_mask),
+    "mixture": finetune_mask,
+    "prediction": everything_scored(first_frames_known),
+}

@@ -381,14 +381,19 @@ class MotionMAE(nn.Module):
         local_quaternions: torch.Tensor,
         known: torch.Tensor,
         phase_model: PeriodicAutoencoder | None = None,
+        scored: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """The unweighted losses of one batch of ground-truth windows under a known mask: L1 on the
         positions and the rotations (6D) of hidden tokens; for "K" L1 on the forward kinematics of
         the completed motion where the known values do not fix it; L1 on that motion's
         frame-to-frame steps (the positions of "B" where not fixed); for "+P" the mean squared
-        error between the frozen phase module's features of that motion and of the ground truth."""
+        error between the frozen phase module's features of that motion and of the ground truth.
+        ``scored`` (B, T, J) bool, all True when left out, limits every term but the phase loss to
+        its tokens (a training window's padding is not scored)."""
         output, rotation_6d, global_positions = self.reconstruct(root_positions, local_quaternions, known)
-        hidden = ~known
+        if scored is None:
+            scored = torch.ones_like(known)
+        hidden = ~known & scored
         target_positions = self.normalise_positions(global_positions)
         losses = {
             "position": masked_l1(self.normalise_positions(output.positions), target_positions, hidden),
@@ -397,13 +402,13 @@ class MotionMAE(nn.Module):
         fixed = self.positions_fixed(known)
         if self.config.uses_kinematics:
             motion_positions = output.fk_positions
-            losses["fk"] = masked_l1(self.normalise_positions(motion_positions), target_positions, ~fixed)
+            losses["fk"] = masked_l1(self.normalise_positions(motion_positions), target_positions, ~fixed & scored)
         else:
             motion_positions = torch.where(fixed[..., None], global_positions, output.positions)
         # the frame-to-frame motion: an error that is small at every frame can still jitter
         # between frames, which the position losses hardly see and an animator sees at once
         motion_steps = torch.diff(self.normalise_positions(motion_positions), dim=1)
-        moved = ~(fixed[:, 1:] & fixed[:, :-1])
+        moved = ~(fixed[:, 1:] & fixed[:, :-1]) & scored[:, 1:]
         losses["velocity"] = masked_l1(motion_steps, torch.diff(target_positions, dim=1), moved)
         if self.config.uses_phase:
             if phase_model is None:
