@@ -48,7 +48,10 @@ what the uninterrupted run would have. Training windows start every 2 frames
 (Human3.6M: at both 25 Hz phases of the 50 Hz files), and where the skeleton
 is mirror-symmetric (Human3.6M's) half of each batch is mirrored. Besides
 METHOD.md's losses an L1 on the frame-to-frame steps of the completed motion
-keeps short gaps from jittering, and the phase loss weighs 0.1.
+keeps short gaps from jittering, and the phase loss weighs 0.1. The losses skip
+an in-betweening window's frames after its target, the padding an engine adds
+to a short clip and throws away (about half its hidden tokens; leaving them out
+took 4-11 % off BN2-MIB and BN2-KEYS L2P and added 3-14 % to prediction error).
 """
 
 from __future__ import annotations
