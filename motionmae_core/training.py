@@ -535,7 +535,7 @@ def validate_model(model: MotionMAE, phase_model, validation: WindowData, masks:
         losses = model.losses(root, quaternions, stage_known[part], phase_model, stage_scored[part])
         for name, value in losses.items():
             add(f"validation_{name}", value, windows)
-        for name, (mask, scored) in tasks.items():
+        for name, (mask, frames_scored) in tasks.items():
             known = mask(windows, frames, joints).to(device)
             (guess_root, guess_quaternions), (root_truth, quaternions_truth) = model.prepare(root, quaternions, known)
             target = model.motion_features(root_truth, quaternions_truth)[1]
@@ -543,8 +543,8 @@ def validate_model(model: MotionMAE, phase_model, validation: WindowData, masks:
             output = model(guess_root, guess_6d, guess_positions, known)
             matrices = rotations_torch.rotation_6d_to_matrix(output.rotation_6d)
             _, positions = forward_kinematics(matrices, output.root_positions, model.parents, model.offsets)
-            add(name, _l2p(model, positions, target, scored), windows)
-            add(f"{name}_first_guess", _l2p(model, guess_positions, target, scored), windows)
+            add(name, _l2p(model, positions, target, frames_scored), windows)
+            add(f"{name}_first_guess", _l2p(model, guess_positions, target, frames_scored), windows)
     result = {name: value / count for name, value in sums.items()}
     for name in tasks:
         result[f"{name}_vs_first_guess"] = result[name] / max(result.pop(f"{name}_first_guess"), 1e-12)

@@ -128,7 +128,7 @@ def test_finetune_mask_mixes_every_pattern_and_scores_all_but_inbetweening_paddi
 
 
 def test_unscored_tokens_do_not_reach_the_losses():
-    model, phase_model = make_model("K")
+    model, _ = make_model("K")
     root, quaternions = smooth_motion(2)
     known = masking.inbetweening_mask(2, FRAMES, 21, (15, 15))
     scored = masking.up_to_last_key(known)
