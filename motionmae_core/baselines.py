@@ -63,6 +63,60 @@ def interpolate_between_keys(
     return positions, quaternions
 
 
+def cubic_between_keys(
+    root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`interpolate_between_keys` bent into a cubic (Hermite) curve between a joint's keys,
+    whose tangent at a key is the mean of the slopes into and out of it (the gap's own slope on a
+    side without a key), as Catmull-Rom's and Blender's auto handles take theirs: the motion runs on
+    into a gap and out of it instead of turning at the key. Rotations bend in the body frame of the
+    SLERP, by the axis-angle difference of those slopes."""
+    positions, quaternions = interpolate_between_keys(root_positions, local_quaternions, known)
+    known = np.asarray(known, dtype=bool)
+    num_frames = known.shape[-2]
+    previous, following = _previous_and_next_keys(known)
+    between = (previous >= 0) & (following < num_frames) & ~known
+    start, end = np.clip(previous, 0, num_frames - 1), np.clip(following, 0, num_frames - 1)
+    before = _at_frame(previous, start - 1)  # the key before the gap's first (-1: none)
+    after = _at_frame(following, end + 1)  # the key after its last (-1 or T: none)
+    has_before, has_after = before >= 0, (after >= 0) & (after < num_frames)
+    before, after = np.clip(before, 0, num_frames - 1), np.clip(after, 0, num_frames - 1)
+    span = np.maximum(end - start, 1)
+    progress = (np.arange(num_frames)[:, None] - start) / span
+    # Hermite's tangent weights at the gap's start and end, times the span: the slopes are per frame
+    start_weight = 0.5 * span * progress * (1 - progress) ** 2
+    end_weight = 0.5 * span * progress**2 * (progress - 1)
+
+    def log_step(from_rotation, to_rotation, frames):
+        turn = rotations.quaternion_multiply(rotations.quaternion_invert(from_rotation), to_rotation)
+        return rotations.quaternion_to_axis_angle(turn) / np.maximum(frames, 1)[..., None]
+
+    def rotations_at(index):
+        return _gather_frames(local_quaternions, index, -3)
+
+    gap = log_step(rotations_at(start), rotations_at(end), span)
+    into = np.where(has_before[..., None], log_step(rotations_at(before), rotations_at(start), start - before), gap)
+    out = np.where(has_after[..., None], log_step(rotations_at(end), rotations_at(after), after - end), gap)
+    bend = start_weight[..., None] * (into - gap) + end_weight[..., None] * (out - gap)
+    bent = rotations.quaternion_multiply(quaternions, rotations.axis_angle_to_quaternion(bend))
+    quaternions = np.where(between[..., None], bent, quaternions)
+
+    def roots_at(index):
+        return _gather_frames(root_positions, index[..., 0], -2)
+
+    root_span = span[..., :1]
+    root_gap = (roots_at(end) - roots_at(start)) / root_span
+    root_into = np.where(
+        has_before[..., :1], (roots_at(start) - roots_at(before)) / np.maximum(start - before, 1)[..., :1], root_gap
+    )
+    root_out = np.where(
+        has_after[..., :1], (roots_at(after) - roots_at(end)) / np.maximum(after - end, 1)[..., :1], root_gap
+    )
+    root_bend = start_weight[..., :1] * (root_into - root_gap) + end_weight[..., :1] * (root_out - root_gap)
+    positions = np.where(between[..., :1], positions + root_bend, positions)
+    return positions, quaternions
+
+
 def _damped_frames(frames_beyond: np.ndarray) -> np.ndarray:
     """How many frames of the last key's velocity a frame ``frames_beyond`` past it has moved by."""
     decay = EXTRAPOLATION_DECAY
@@ -72,11 +126,11 @@ def _damped_frames(frames_beyond: np.ndarray) -> np.ndarray:
 def first_guess(
     root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The guess a model corrects: :func:`interpolate_between_keys` between keys; after a joint's
+    """The guess a model corrects: :func:`cubic_between_keys` between keys; after a joint's
     last key (before its first) the motion between its two outermost keys goes on, slowing by
     :data:`EXTRAPOLATION_DECAY` per frame, so that a prediction starts from moving poses. A joint
     with a single key holds it."""
-    positions, quaternions = interpolate_between_keys(root_positions, local_quaternions, known)
+    positions, quaternions = cubic_between_keys(root_positions, local_quaternions, known)
     known = np.asarray(known, dtype=bool)
     num_frames = known.shape[-2]
     frame = np.arange(num_frames)[:, None]
@@ -105,7 +159,7 @@ def first_guess(
 
 
 def _at_frame(index: np.ndarray, frame: np.ndarray) -> np.ndarray:
-    """index (..., T, J) read at frame (..., 1, J), which may lie outside 0..T-1 (then -1)."""
+    """index (..., T, J) read at frame (..., 1 or T, J), which may lie outside 0..T-1 (then -1)."""
     num_frames = index.shape[-2]
     inside = (frame >= 0) & (frame < num_frames)
     return np.where(inside, np.take_along_axis(index, np.clip(frame, 0, num_frames - 1), axis=-2), -1)

@@ -11,7 +11,7 @@
 
 Every window is first prepared as the engine prepares it at inference
 (:meth:`MotionMAE.prepare`): its unknown values replaced by the first guess
-(interpolation between its keys, damped extrapolation beyond them), then put
+(a cubic curve between its keys, damped extrapolation beyond them), then put
 in the canonical frame of that guess, so neither the model's input nor the
 framing holds anything hidden.
 

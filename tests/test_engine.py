@@ -63,7 +63,8 @@ def test_model_windows_are_framed_and_blended_consistently():
 def test_first_guess_continues_the_motion_beyond_the_outermost_keys():
     """A joint turning at a steady rate, a root moving at a steady speed, keys at frames 10, 14, 20, 24:
     beyond the keys the guess goes on at the rate between the two outermost keys, slowing by the decay
-    per frame; between the keys it is interpolation; a joint with one key holds it."""
+    per frame; between the keys it is interpolation (the cubic of a steady motion); a joint with one
+    key holds it."""
     frames, rate = 40, np.array([0.0, 0.05, 0.0])
     quaternions = np.tile(rotations.axis_angle_to_quaternion(rate * np.arange(frames)[:, None])[:, None], (1, 2, 1))
     root = np.stack([3.0 * np.arange(frames), np.full(frames, 90.0), np.zeros(frames)], -1)
@@ -86,6 +87,34 @@ def test_first_guess_continues_the_motion_beyond_the_outermost_keys():
     np.testing.assert_allclose(guess_quaternions[inside], interpolated[inside], atol=1e-12)
     np.testing.assert_allclose(guess_quaternions[:, 1], np.broadcast_to(quaternions[10, 1], (frames, 4)), atol=1e-12)
     assert travelled.max() < decay / (1 - decay)  # the motion comes to rest
+
+
+def test_cubic_between_keys_runs_on_through_keys_where_interpolation_turns():
+    """A root accelerating along x and a joint speeding up its turn, keyed every 5th frame: the cubic
+    keeps the keys, follows the motion closer than LERP / SLERP between them, and is exact for a
+    steady motion (there it is the interpolation)."""
+    frames = 41
+    t = np.arange(frames, dtype=float)
+    root = np.stack([0.1 * t**2, np.full(frames, 90.0), np.zeros(frames)], -1)
+    turning = rotations.axis_angle_to_quaternion(0.002 * t[:, None] ** 2 * np.array([0.0, 1.0, 0.0]))
+    quaternions = np.stack([turning, turning], axis=1)
+    known = np.zeros((frames, 2), dtype=bool)
+    known[::5] = True
+
+    cubic_root, cubic_quaternions = baselines.cubic_between_keys(root, quaternions, known)
+    linear_root, linear_quaternions = baselines.interpolate_between_keys(root, quaternions, known)
+    assert np.array_equal(cubic_quaternions[known], quaternions[known])
+    assert np.array_equal(cubic_root[known[:, 0]], root[known[:, 0]])
+    for cubic, linear, true in ((cubic_root, linear_root, root), (cubic_quaternions, linear_quaternions, quaternions)):
+        assert np.abs(cubic - true).max() < 0.7 * np.abs(linear - true).max()
+
+    steady_root = np.stack([3.0 * t, np.full(frames, 90.0), np.zeros(frames)], -1)
+    steady = np.tile(
+        rotations.axis_angle_to_quaternion(0.05 * t[:, None] * np.array([0.0, 1.0, 0.0]))[:, None], (1, 2, 1)
+    )
+    cubic_root, cubic_quaternions = baselines.cubic_between_keys(steady_root, steady, known)
+    np.testing.assert_allclose(cubic_root, steady_root, atol=1e-9)
+    np.testing.assert_allclose(cubic_quaternions, steady, atol=1e-9)
 
 
 class RecordingModel(EchoModel):

@@ -10,7 +10,7 @@ on the model's skeleton ("K"), or plain linear heads ("B").
 
 Our one departure from METHOD.md: a hidden token is not the mask embedding
 alone but the mask embedding added to the embedding of a first guess there,
-interpolation between the keys and, beyond the outermost keys, the motion
+a cubic curve between the keys and, beyond the outermost keys, the motion
 there slowing to a stop (``baselines.first_guess``, what the engine already
 computes), and the decoder predicts corrections to that guess, starting
 from zero. A model trained for an hour on a CPU then starts at

@@ -1,7 +1,7 @@
 """A window as the engine hands it to a model, made in torch for training.
 
 At inference the engine (numpy) fills every unknown value with a first guess,
-interpolation between keys and damped extrapolation beyond them, and puts
+a cubic curve between keys and damped extrapolation beyond them, and puts
 each window in the canonical frame of that guess (:mod:`motionmae_core.framing`). Training does the same here, on
 batches of ground-truth windows and their known masks, so that the model
 never learns from anything it will not have at inference: the centre and
@@ -28,6 +28,18 @@ def previous_and_next_keys(known: torch.Tensor) -> tuple[torch.Tensor, torch.Ten
     return previous, following
 
 
+def _at_frame(index: torch.Tensor, at: torch.Tensor) -> torch.Tensor:
+    """index (B, T, J) read at frame ``at`` (B, 1 or T, J), which may lie outside 0..T-1 (then -1)."""
+    frames = index.shape[1]
+    inside = (at >= 0) & (at < frames)
+    return torch.where(inside, torch.gather(index, 1, at.clamp(0, frames - 1)), -1)
+
+
+def _frames_of(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """values (B, T, ..., C) at frames index (B, T', ...) -> (B, T', ..., C)."""
+    return torch.gather(values, 1, index[..., None].expand(*index.shape, values.shape[-1]))
+
+
 def interpolate_between_keys(
     root_positions: torch.Tensor, local_quaternions: torch.Tensor, known: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -46,14 +58,11 @@ def interpolate_between_keys(
     following = torch.where(unkeyed, frame, following)
     weight = (frame - previous).to(local_quaternions.dtype) / (following - previous).clamp_min(1)
 
-    def frames_of(values, index):
-        return torch.gather(values, 1, index[..., None].expand(*index.shape, values.shape[-1]))
-
     quaternions = rotations_torch.quaternion_slerp(
-        frames_of(local_quaternions, previous), frames_of(local_quaternions, following), weight
+        _frames_of(local_quaternions, previous), _frames_of(local_quaternions, following), weight
     )
     root_weight = weight[..., :1]
-    positions = (1 - root_weight) * frames_of(root_positions, previous[..., 0]) + root_weight * frames_of(
+    positions = (1 - root_weight) * _frames_of(root_positions, previous[..., 0]) + root_weight * _frames_of(
         root_positions, following[..., 0]
     )
     quaternions = torch.where(known[..., None], local_quaternions, quaternions)
@@ -61,33 +70,72 @@ def interpolate_between_keys(
     return positions, quaternions
 
 
+def cubic_between_keys(
+    root_positions: torch.Tensor, local_quaternions: torch.Tensor, known: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`motionmae_core.baselines.cubic_between_keys` in torch: interpolation between keys bent
+    into a Hermite curve whose tangent at a key is the mean of the slopes into and out of it."""
+    positions, quaternions = interpolate_between_keys(root_positions, local_quaternions, known)
+    frames = known.shape[1]
+    previous, following = previous_and_next_keys(known)
+    between = (previous >= 0) & (following < frames) & ~known
+    start, end = previous.clamp(0, frames - 1), following.clamp(0, frames - 1)
+    before, after = _at_frame(previous, start - 1), _at_frame(following, end + 1)
+    has_before, has_after = before >= 0, (after >= 0) & (after < frames)
+    before, after = before.clamp(0, frames - 1), after.clamp(0, frames - 1)
+    span = (end - start).clamp_min(1).to(local_quaternions.dtype)
+    frame = torch.arange(frames, device=known.device)[:, None]
+    progress = (frame - start) / span
+    start_weight = 0.5 * span * progress * (1 - progress) ** 2
+    end_weight = 0.5 * span * progress**2 * (progress - 1)
+
+    def log_step(from_index, to_index):
+        turn = rotations_torch.quaternion_multiply(
+            rotations_torch.quaternion_invert(_frames_of(local_quaternions, from_index)),
+            _frames_of(local_quaternions, to_index),
+        )
+        steps = (to_index - from_index).clamp_min(1).to(local_quaternions.dtype)
+        return rotations_torch.quaternion_to_axis_angle(turn) / steps[..., None]
+
+    gap = log_step(start, end)
+    into = torch.where(has_before[..., None], log_step(before, start), gap)
+    out = torch.where(has_after[..., None], log_step(end, after), gap)
+    bend = start_weight[..., None] * (into - gap) + end_weight[..., None] * (out - gap)
+    bent = rotations_torch.quaternion_multiply(quaternions, rotations_torch.axis_angle_to_quaternion(bend))
+    quaternions = torch.where(between[..., None], bent, quaternions)
+
+    def root_step(from_index, to_index):
+        steps = (to_index - from_index).clamp_min(1).to(root_positions.dtype)[..., None]
+        return (_frames_of(root_positions, to_index) - _frames_of(root_positions, from_index)) / steps
+
+    root_gap = root_step(start[..., 0], end[..., 0])
+    root_into = torch.where(has_before[..., :1], root_step(before[..., 0], start[..., 0]), root_gap)
+    root_out = torch.where(has_after[..., :1], root_step(end[..., 0], after[..., 0]), root_gap)
+    root_bend = start_weight[..., :1] * (root_into - root_gap) + end_weight[..., :1] * (root_out - root_gap)
+    positions = torch.where(between[..., :1], positions + root_bend, positions)
+    return positions, quaternions
+
+
 def first_guess(
     root_positions: torch.Tensor, local_quaternions: torch.Tensor, known: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`motionmae_core.baselines.first_guess` in torch: interpolation between keys, and
-    beyond a joint's outermost keys the motion between its two outermost keys, slowing down."""
-    positions, quaternions = interpolate_between_keys(root_positions, local_quaternions, known)
+    """:func:`motionmae_core.baselines.first_guess` in torch: the cubic between keys, and beyond a
+    joint's outermost keys the motion between its two outermost keys, slowing down."""
+    positions, quaternions = cubic_between_keys(root_positions, local_quaternions, known)
     frames = known.shape[1]
     frame = torch.arange(frames, device=known.device)[:, None]
     previous, following = previous_and_next_keys(known)
     last, first = previous[:, -1:], following[:, :1]  # (B, 1, J)
 
-    def at_frame(index, at):
-        inside = (at >= 0) & (at < frames)
-        return torch.where(inside, torch.gather(index, 1, at.clamp(0, frames - 1)), -1)
-
-    def frames_of(values, index):
-        return torch.gather(values, 1, index[..., None].expand(*index.shape, values.shape[-1]))
-
     decay = torch.tensor(EXTRAPOLATION_DECAY, dtype=local_quaternions.dtype, device=known.device)
     for outer, inner, beyond in (
-        (last, at_frame(previous, last - 1), frame - last),
-        (first, at_frame(following, first + 1), first - frame),
+        (last, _at_frame(previous, last - 1), frame - last),
+        (first, _at_frame(following, first + 1), first - frame),
     ):
         moving = (outer >= 0) & (outer < frames) & (inner >= 0) & (inner < frames) & (inner != outer)
         outer_index, inner_index = outer.clamp(0, frames - 1), inner.clamp(0, frames - 1)
-        outer_rotation = frames_of(local_quaternions, outer_index)  # (B, 1, J, 4)
-        inner_rotation = frames_of(local_quaternions, inner_index)
+        outer_rotation = _frames_of(local_quaternions, outer_index)  # (B, 1, J, 4)
+        inner_rotation = _frames_of(local_quaternions, inner_index)
         span = torch.where(moving, (outer - inner).abs(), 1)[..., None].to(local_quaternions.dtype)
         turn = rotations_torch.quaternion_multiply(outer_rotation, rotations_torch.quaternion_invert(inner_rotation))
         velocity = rotations_torch.quaternion_to_axis_angle(turn) / span
@@ -98,8 +146,8 @@ def first_guess(
         outside = moving & (beyond > 0)
         quaternions = torch.where(outside[..., None], continued, quaternions)
 
-        outer_root = frames_of(root_positions, outer_index[..., 0])  # (B, 1, 3)
-        inner_root = frames_of(root_positions, inner_index[..., 0])
+        outer_root = _frames_of(root_positions, outer_index[..., 0])  # (B, 1, 3)
+        inner_root = _frames_of(root_positions, inner_index[..., 0])
         continued_root = outer_root + (outer_root - inner_root) / span[:, :, 0] * steps[:, :, 0]
         positions = torch.where(outside[..., :1], continued_root, positions)
     return positions, quaternions
