@@ -16,6 +16,11 @@ from . import rotations
 # outermost keys slows to a stop (on Human3.6M's S11 validation windows 0.8 beats 0.7, 0.75 and 0.85,
 # and holding the pose, over 80 to 560 ms).
 EXTRAPOLATION_DECAY = 0.8
+# The cubic first guess bends a gap as if it were at most this many frames long: the slopes at a
+# key say little about the middle of a long gap (on BN2 validation windows a full bend is 3-7 %
+# worse than SLERP at gaps of 30-45 frames; bounded so, it ties SLERP there and keeps the 30 %
+# gain at 5).
+BEND_FRAMES = 12
 
 
 def _previous_and_next_keys(known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -70,7 +75,8 @@ def cubic_between_keys(
     whose tangent at a key is the mean of the slopes into and out of it (the gap's own slope on a
     side without a key), as Catmull-Rom's and Blender's auto handles take theirs: the motion runs on
     into a gap and out of it instead of turning at the key. Rotations bend in the body frame of the
-    SLERP, by the axis-angle difference of those slopes."""
+    SLERP, by the axis-angle difference of those slopes; a gap longer than :data:`BEND_FRAMES`
+    bends as much as one of that length."""
     positions, quaternions = interpolate_between_keys(root_positions, local_quaternions, known)
     known = np.asarray(known, dtype=bool)
     num_frames = known.shape[-2]
@@ -83,9 +89,11 @@ def cubic_between_keys(
     before, after = np.clip(before, 0, num_frames - 1), np.clip(after, 0, num_frames - 1)
     span = np.maximum(end - start, 1)
     progress = (np.arange(num_frames)[:, None] - start) / span
-    # Hermite's tangent weights at the gap's start and end, times the span: the slopes are per frame
-    start_weight = 0.5 * span * progress * (1 - progress) ** 2
-    end_weight = 0.5 * span * progress**2 * (progress - 1)
+    # Hermite's tangent weights at the gap's start and end, times the span (the slopes are per
+    # frame), a long gap's bounded by BEND_FRAMES
+    bend_span = np.minimum(span, BEND_FRAMES)
+    start_weight = 0.5 * bend_span * progress * (1 - progress) ** 2
+    end_weight = 0.5 * bend_span * progress**2 * (progress - 1)
 
     def log_step(from_rotation, to_rotation, frames):
         turn = rotations.quaternion_multiply(rotations.quaternion_invert(from_rotation), to_rotation)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import torch
 
 from .. import rotations_torch
-from ..baselines import EXTRAPOLATION_DECAY
+from ..baselines import BEND_FRAMES, EXTRAPOLATION_DECAY
 from ..framing import FACING_AXIS
 
 
@@ -86,8 +86,9 @@ def cubic_between_keys(
     span = (end - start).clamp_min(1).to(local_quaternions.dtype)
     frame = torch.arange(frames, device=known.device)[:, None]
     progress = (frame - start) / span
-    start_weight = 0.5 * span * progress * (1 - progress) ** 2
-    end_weight = 0.5 * span * progress**2 * (progress - 1)
+    bend_span = span.clamp_max(BEND_FRAMES)
+    start_weight = 0.5 * bend_span * progress * (1 - progress) ** 2
+    end_weight = 0.5 * bend_span * progress**2 * (progress - 1)
 
     def log_step(from_index, to_index):
         turn = rotations_torch.quaternion_multiply(
