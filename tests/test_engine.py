@@ -117,6 +117,25 @@ def test_cubic_between_keys_runs_on_through_keys_where_interpolation_turns():
     np.testing.assert_allclose(cubic_quaternions, steady, atol=1e-9)
 
 
+def test_cubic_between_keys_bends_a_long_gap_as_much_as_one_of_bend_frames():
+    """A root moving one unit a frame into a key, then still: the cubic overshoots the key's hold by
+    at most 0.5 * min(gap, BEND_FRAMES) * 4/27 (Hermite's tangent weight peaks at a third of the gap)."""
+
+    def overshoot(gap):
+        frames = gap + 2
+        x = np.minimum(np.arange(frames, dtype=float), 1.0)
+        root = np.stack([x, np.zeros(frames), np.zeros(frames)], -1)
+        known = np.zeros((frames, 1), dtype=bool)
+        known[[0, 1, -1]] = True
+        cubic_root, _ = baselines.cubic_between_keys(root, np.tile([1.0, 0, 0, 0], (frames, 1, 1)), known)
+        return cubic_root[:, 0].max() - 1.0
+
+    full = 0.5 * baselines.BEND_FRAMES * 4 / 27
+    assert overshoot(baselines.BEND_FRAMES // 2) == pytest.approx(full / 2)
+    assert overshoot(baselines.BEND_FRAMES) == pytest.approx(full)
+    assert overshoot(3 * baselines.BEND_FRAMES) == pytest.approx(full)
+
+
 class RecordingModel(EchoModel):
     def complete(self, root_positions, local_quaternions, known):
         self.given = (root_positions.copy(), local_quaternions.copy(), known.copy())
