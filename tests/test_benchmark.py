@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from motionmae_core import benchmark, rotations, windows
+from motionmae_core import baselines, benchmark, rotations, windows
 from motionmae_core.cli import main
 from motionmae_core.skeleton import Skeleton
 
@@ -85,7 +85,7 @@ def test_methods_see_only_the_known_frames_and_any_batch_split_gives_the_same_sc
 
 
 class EchoModel:
-    """Hands back what the engine gives it: the engine's first guess, interpolation."""
+    """Hands back what the engine gives it: the engine's first guess (a cubic between keys)."""
 
     window_length = 65
 
@@ -101,13 +101,16 @@ def test_a_model_is_scored_through_the_engine():
     rng = np.random.default_rng(5)
     wobble = rotations.axis_angle_to_quaternion(rng.normal(scale=0.05, size=(4, 65, 3, 3)))
     prepared.local_quaternions = rotations.quaternion_multiply(prepared.local_quaternions, wobble)
-    methods = {"echo": benchmark.engine_method(EchoModel(prepared.skeleton)), **benchmark.baseline_methods()}
+    methods = {
+        "echo": benchmark.engine_method(EchoModel(prepared.skeleton)),
+        "first_guess": lambda root, quaternions, known, skeleton: baselines.first_guess(root, quaternions, known),
+    }
     scores = benchmark.evaluate(
         prepared, statistics_of(prepared), methods, benchmark.in_betweening_tasks((5, 30)), progress=False
     )
     for metric in benchmark.METRICS:
-        assert scores["echo"][metric] == pytest.approx(scores["interpolation"][metric], rel=1e-9)
-        assert scores["interpolation"][metric]["30"] > 0
+        assert scores["echo"][metric] == pytest.approx(scores["first_guess"][metric], rel=1e-9)
+        assert scores["first_guess"][metric]["30"] > 0
 
 
 def test_a_method_returning_the_wrong_shape_is_named():

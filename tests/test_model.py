@@ -346,8 +346,8 @@ def test_phase_module_decodes_its_periodic_curves_back_to_the_input_size():
 
 # ----- training signal -----
 def test_tiny_model_overfits_one_clip():
-    """Under fresh long-transition masks every step (where interpolation, the first guess, is far
-    off), the loss on one clip falls tenfold within 1,500 steps."""
+    """Under fresh long-transition masks every step (where the first guess, close to interpolation
+    there, is far off), the loss on one clip falls tenfold within 1,500 steps."""
     model, _ = make_model("K")
     root, quaternions = smooth_motion(1)
     optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
