@@ -29,7 +29,9 @@ from .model.phase import PeriodicAutoencoder
 from .skeleton import Skeleton
 
 FORMAT = "motionmae-checkpoint"
-VERSION = 2  # 2: hidden tokens embed the first guess, the decoder corrects it
+# 2: hidden tokens embed the first guess, the decoder corrects it; 3: that guess is a cubic between
+# keys (a model corrects the guess it was trained with, so an older file cannot be read as new)
+VERSION = 3
 
 
 class CheckpointError(ValueError):
@@ -104,9 +106,12 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         ) from None
     if not isinstance(checkpoint, dict) or checkpoint.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a MotionMAE checkpoint (no {FORMAT!r} format tag)")
-    if checkpoint.get("version") != VERSION:
+    version = checkpoint.get("version")
+    if version != VERSION:
+        is_older = isinstance(version, int) and version < VERSION
+        older = ", trained for an older first guess: retrain it" if is_older else ""
         raise CheckpointError(
-            f"{path}: checkpoint format version {checkpoint.get('version')!r}; this program reads version {VERSION}"
+            f"{path}: checkpoint format version {version!r}{older}; this program reads version {VERSION}"
         )
     missing = {"config", "skeleton", "statistics", "phase", "model", "training"} - set(checkpoint)
     if missing:

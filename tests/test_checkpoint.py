@@ -60,7 +60,7 @@ def test_round_trip_gives_identical_outputs(saved):
 def test_checkpoint_holds_only_plain_data_with_metadata(saved):
     path, _, _ = saved
     checkpoint = torch.load(path, weights_only=True)
-    assert checkpoint["format"] == FORMAT and checkpoint["version"] == 2
+    assert checkpoint["format"] == FORMAT and checkpoint["version"] == 3
     assert checkpoint["training"]["stage"] == "finetune" and checkpoint["training"]["step"] == 7
     assert checkpoint["skeleton"]["names"][0] == "joint0"
     assert set(checkpoint["statistics"]) == {"features", "phase"}
@@ -108,8 +108,12 @@ def test_wrong_version(saved, tmp_path):
     checkpoint = torch.load(path, weights_only=True)
     checkpoint["version"] = 99
     torch.save(checkpoint, tmp_path / "future.pt")
-    with pytest.raises(CheckpointError, match="future.pt: checkpoint format version 99"):
+    with pytest.raises(CheckpointError, match="future.pt: checkpoint format version 99;"):
         load_checkpoint(tmp_path / "future.pt")
+    checkpoint["version"] = 2
+    torch.save(checkpoint, tmp_path / "old.pt")
+    with pytest.raises(CheckpointError, match="old.pt: checkpoint format version 2, trained for an older first guess"):
+        load_checkpoint(tmp_path / "old.pt")
 
 
 def test_damaged_weights(saved, tmp_path):

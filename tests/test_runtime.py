@@ -268,7 +268,8 @@ def _changed(arrays, **changes):
 DAMAGES = {
     "wrong format": (lambda a: _changed(a, format=np.array("something-else")), "not a MotionMAE weights file"),
     "no format": (lambda a: _changed(a, format=None), "not a MotionMAE weights file"),
-    "newer version": (lambda a: _changed(a, version=np.array(3)), "version 3; this program reads version 2"),
+    "newer version": (lambda a: _changed(a, version=np.array(4)), "version 4; this program reads version 3"),
+    "older version": (lambda a: _changed(a, version=np.array(2)), "version 2, trained for an older first guess"),
     "missing parameter": (
         lambda a: _changed(a, **{"parameters__blocks.0.mlp.0.weight": None}),
         "missing 1 arrays: parameters/blocks.0.mlp.0.weight",

@@ -28,7 +28,7 @@ from ..skeleton import Skeleton
 from .layers import ACTIVATIONS
 
 FORMAT = "motionmae-runtime-weights"
-VERSION = 2  # 2: hidden tokens embed the first guess, the decoder corrects it
+VERSION = 3  # 2: hidden tokens embed the first guess, the decoder corrects it; 3: a cubic guess
 # repeated from motionmae_core.model, which imports torch (a test holds them equal)
 ATTENTION_KINDS = ("divided", "joint")
 DECODERS = ("B", "K", "B+P", "K+P")
@@ -159,7 +159,8 @@ def check_arrays(arrays: dict[str, np.ndarray], source) -> RuntimeWeights:
     version = arrays.get("version")
     if version is None or version.shape != () or version.dtype.kind not in "iu" or int(version) != VERSION:
         found = None if version is None else version.tolist()
-        raise ValueError(f"{source}: weights format version {found!r}; this program reads version {VERSION}")
+        older = ", trained for an older first guess: retrain it" if isinstance(found, int) and found < VERSION else ""
+        raise ValueError(f"{source}: weights format version {found!r}{older}; this program reads version {VERSION}")
     for name in ("config", "activation", "skeleton/names", "skeleton/parents", "skeleton/offsets"):
         if name not in arrays:
             raise damaged(f"missing {name!r}")
