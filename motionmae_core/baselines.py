@@ -95,16 +95,18 @@ def cubic_between_keys(
     start_weight = 0.5 * bend_span * progress * (1 - progress) ** 2
     end_weight = 0.5 * bend_span * progress**2 * (progress - 1)
 
-    def log_step(from_rotation, to_rotation, frames):
-        turn = rotations.quaternion_multiply(rotations.quaternion_invert(from_rotation), to_rotation)
-        return rotations.quaternion_to_axis_angle(turn) / np.maximum(frames, 1)[..., None]
-
     def rotations_at(index):
         return _gather_frames(local_quaternions, index, -3)
 
-    gap = log_step(rotations_at(start), rotations_at(end), span)
-    into = np.where(has_before[..., None], log_step(rotations_at(before), rotations_at(start), start - before), gap)
-    out = np.where(has_after[..., None], log_step(rotations_at(end), rotations_at(after), after - end), gap)
+    def log_step(from_index, to_index):
+        turn = rotations.quaternion_multiply(
+            rotations.quaternion_invert(rotations_at(from_index)), rotations_at(to_index)
+        )
+        return rotations.quaternion_to_axis_angle(turn) / np.maximum(to_index - from_index, 1)[..., None]
+
+    gap = log_step(start, end)
+    into = np.where(has_before[..., None], log_step(before, start), gap)
+    out = np.where(has_after[..., None], log_step(end, after), gap)
     bend = start_weight[..., None] * (into - gap) + end_weight[..., None] * (out - gap)
     bent = rotations.quaternion_multiply(quaternions, rotations.axis_angle_to_quaternion(bend))
     quaternions = np.where(between[..., None], bent, quaternions)
@@ -112,14 +114,12 @@ def cubic_between_keys(
     def roots_at(index):
         return _gather_frames(root_positions, index[..., 0], -2)
 
-    root_span = span[..., :1]
-    root_gap = (roots_at(end) - roots_at(start)) / root_span
-    root_into = np.where(
-        has_before[..., :1], (roots_at(start) - roots_at(before)) / np.maximum(start - before, 1)[..., :1], root_gap
-    )
-    root_out = np.where(
-        has_after[..., :1], (roots_at(after) - roots_at(end)) / np.maximum(after - end, 1)[..., :1], root_gap
-    )
+    def root_step(from_index, to_index):
+        return (roots_at(to_index) - roots_at(from_index)) / np.maximum(to_index - from_index, 1)[..., :1]
+
+    root_gap = root_step(start, end)
+    root_into = np.where(has_before[..., :1], root_step(before, start), root_gap)
+    root_out = np.where(has_after[..., :1], root_step(end, after), root_gap)
     root_bend = start_weight[..., :1] * (root_into - root_gap) + end_weight[..., :1] * (root_out - root_gap)
     positions = np.where(between[..., :1], positions + root_bend, positions)
     return positions, quaternions
