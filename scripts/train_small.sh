@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Trains the shipped `small` MotionMAE on the Bandai-Namco-2 train split, all three stages,
 # within a wall-clock budget (session 8's numbers in MODEL_CARD.md; the shipped weights then had
-# 80 more minutes of fine-tuning, `train finetune --init ... --minutes 80 --lr 5e-4 --seed 1`), then
+# 80 and then 118 more minutes of fine-tuning, `train finetune --init ... --minutes 80 --lr 5e-4 --seed 1`
+# and `--minutes 118 --lr 5e-4 --seed 3`), then
 # exports the torch-free weights.   usage: scripts/train_small.sh DATA_DIR OUT_DIR
 set -euo pipefail
 data=${1:?usage: scripts/train_small.sh DATA_DIR OUT_DIR}
