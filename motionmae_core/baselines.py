@@ -69,14 +69,15 @@ def interpolate_between_keys(
 
 
 def cubic_between_keys(
-    root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray
+    root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray, frame_scale: float = 1.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`interpolate_between_keys` bent into a cubic (Hermite) curve between a joint's keys,
     whose tangent at a key is the mean of the slopes into and out of it (the gap's own slope on a
     side without a key), as Catmull-Rom's and Blender's auto handles take theirs: the motion runs on
     into a gap and out of it instead of turning at the key. Rotations bend in the body frame of the
     SLERP, by the axis-angle difference of those slopes; a gap longer than :data:`BEND_FRAMES`
-    bends as much as one of that length."""
+    bends as much as one of that length. ``frame_scale``: frames of these arrays per frame of the
+    model's rate (4 for a 120 fps take and a 30 fps model), which those numbers of frames are in."""
     positions, quaternions = interpolate_between_keys(root_positions, local_quaternions, known)
     known = np.asarray(known, dtype=bool)
     num_frames = known.shape[-2]
@@ -91,7 +92,7 @@ def cubic_between_keys(
     progress = (np.arange(num_frames)[:, None] - start) / span
     # Hermite's tangent weights at the gap's start and end, times the span (the slopes are per
     # frame), a long gap's bounded by BEND_FRAMES
-    bend_span = np.minimum(span, BEND_FRAMES)
+    bend_span = np.minimum(span, BEND_FRAMES * frame_scale)
     start_weight = 0.5 * bend_span * progress * (1 - progress) ** 2
     end_weight = 0.5 * bend_span * progress**2 * (progress - 1)
 
@@ -125,20 +126,19 @@ def cubic_between_keys(
     return positions, quaternions
 
 
-def _damped_frames(frames_beyond: np.ndarray) -> np.ndarray:
+def _damped_frames(frames_beyond: np.ndarray, decay: float) -> np.ndarray:
     """How many frames of the last key's velocity a frame ``frames_beyond`` past it has moved by."""
-    decay = EXTRAPOLATION_DECAY
     return decay * (1.0 - decay**frames_beyond) / (1.0 - decay)
 
 
 def first_guess(
-    root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray
+    root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray, frame_scale: float = 1.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """The guess a model corrects: :func:`cubic_between_keys` between keys; after a joint's
     last key (before its first) the motion between its two outermost keys goes on, slowing by
-    :data:`EXTRAPOLATION_DECAY` per frame, so that a prediction starts from moving poses. A joint
-    with a single key holds it."""
-    positions, quaternions = cubic_between_keys(root_positions, local_quaternions, known)
+    :data:`EXTRAPOLATION_DECAY` per frame (of the model's rate: see :func:`cubic_between_keys` for
+    ``frame_scale``), so that a prediction starts from moving poses. A joint with a single key holds it."""
+    positions, quaternions = cubic_between_keys(root_positions, local_quaternions, known, frame_scale)
     known = np.asarray(known, dtype=bool)
     num_frames = known.shape[-2]
     frame = np.arange(num_frames)[:, None]
@@ -154,7 +154,7 @@ def first_guess(
         span = np.where(moving, np.abs(outer - inner), 1)[..., None]
         turn = rotations.quaternion_multiply(outer_rotation, rotations.quaternion_invert(inner_rotation))
         velocity = rotations.quaternion_to_axis_angle(turn) / span
-        steps = _damped_frames(np.maximum(beyond, 0))[..., None]  # (..., T, J, 1)
+        steps = _damped_frames(np.maximum(beyond, 0), EXTRAPOLATION_DECAY ** (1.0 / frame_scale))[..., None]
         continued = rotations.quaternion_multiply(rotations.axis_angle_to_quaternion(velocity * steps), outer_rotation)
         outside = moving & (beyond > 0)
         quaternions = np.where(outside[..., None], continued, quaternions)

@@ -78,7 +78,7 @@ def keyframe_tasks(key_spacings=KEY_SPACINGS, window: int = EVALUATION_WINDOW) -
 
 PROTOCOLS = {"mib": in_betweening_tasks, "keys": keyframe_tasks}
 PROTOCOL_TITLES = {"mib": "MIB", "keys": "KEYS"}
-DATASET_TITLES = {"bandai": "BN2", "lafan1": "LAFAN1"}
+DATASET_TITLES = {"bandai": "BN2", "bandai1": "BN1", "lafan1": "LAFAN1"}
 
 
 def baseline_methods() -> dict[str, Method]:

@@ -21,7 +21,7 @@ from typing import Protocol
 import numpy as np
 
 from . import baselines, framing, rotations
-from .skeleton import Motion, Skeleton
+from .skeleton import Motion, Skeleton, forward_kinematics_quaternion
 
 BASELINES = {"interpolation": baselines.interpolate_between_keys, "zero_velocity": baselines.zero_velocity}
 # models are trained with the facing taken at the last of 10 context frames (BENCHMARK.md)
@@ -67,8 +67,15 @@ def load_model(path) -> MotionModel:
     return load_torch_model(path)
 
 
-def fill_motion(motion: Motion, known: np.ndarray, method: str | MotionModel = "interpolation") -> Motion:
-    """Completes ``motion`` where ``known`` (T, J) is False."""
+def fill_motion(
+    motion: Motion, known: np.ndarray, method: str | MotionModel = "interpolation", fallback: Motion | None = None
+) -> Motion:
+    """Completes ``motion`` where ``known`` (T, J) is False.
+
+    With a model, ``fallback`` is the motion the keys already give (Blender's curves through the
+    animator's keys); where the model does worse than the first guess on keys held out of the take
+    (:func:`held_out_weights`), the result leans that way, towards the fallback or, without one,
+    the first guess."""
     known = np.asarray(known, dtype=bool)
     if known.shape != motion.local_quaternions.shape[:2]:
         raise FillError(f"known mask has shape {known.shape}, the motion has {motion.local_quaternions.shape[:2]}")
@@ -80,9 +87,7 @@ def fill_motion(motion: Motion, known: np.ndarray, method: str | MotionModel = "
         root_positions, local_quaternions = BASELINES[method](motion.root_positions, motion.local_quaternions, known)
     else:
         _check_skeleton(method.skeleton, motion.skeleton)
-        root_positions, local_quaternions = _fill_with_model(
-            method, motion.root_positions, motion.local_quaternions, known
-        )
+        root_positions, local_quaternions = _fill_with_model(method, motion, known, fallback)
 
     local_quaternions = _continuous_signs(local_quaternions, known)
     local_quaternions = np.where(known[..., None], motion.local_quaternions, local_quaternions)
@@ -99,17 +104,183 @@ def _check_skeleton(model_skeleton: Skeleton, skeleton: Skeleton) -> None:
         )
 
 
-def _window_starts(num_frames: int, window: int) -> np.ndarray:
+def frame_scale(model: MotionModel, frame_time: float) -> float:
+    """Frames of a take at ``frame_time`` seconds per frame to one frame of the model's rate (4 for a
+    120 fps take and a 30 fps model; 1 where the model does not say its rate)."""
+    model_frame_time = getattr(model, "frame_time", None)
+    if not model_frame_time or not frame_time or abs(model_frame_time / frame_time - 1.0) < 1e-3:
+        return 1.0
+    return model_frame_time / frame_time
+
+
+def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fallback: Motion | None):
+    """The first guess at the take's rate, corrected by the model at its own rate, as far as the held-out
+    keys say the correction helps."""
+    scale = frame_scale(model, motion.frame_time)
+    roots, quaternions = motion.root_positions, motion.local_quaternions
+    guess_roots, guess_quaternions = baselines.first_guess(roots, quaternions, known, scale)
+    root_step, turns = model_correction(model, roots, quaternions, known, scale)
+    root_weight, pose_weight = held_out_weights(model, motion, known, scale)
+    corrected_roots = guess_roots + root_step
+    corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
+    if fallback is None:
+        base_roots, base_quaternions = guess_roots, guess_quaternions
+    else:
+        base_roots, base_quaternions = fallback.root_positions, fallback.local_quaternions
+    filled_roots = base_roots + root_weight * (corrected_roots - base_roots)
+    filled_quaternions = rotations.quaternion_slerp(base_quaternions, corrected_quaternions, pose_weight)
+    return filled_roots, filled_quaternions
+
+
+def model_correction(
+    model: MotionModel, root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray, scale: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """What the model changes in the first guess: per frame of the take the root's step (T, 3) and each
+    joint's turn after its guessed rotation (T, J, 4), none at known frames.
+
+    A take at another frame rate than the model's is filled at the model's rate: each key moves to the
+    nearest frame of that rate, and the model's changes there are carried back to the take's frames
+    by interpolation, so the keys' own curve between keys keeps the take's timing."""
+    num_frames = len(known)
+    if scale == 1.0:
+        filled_roots, filled_quaternions = _fill_windows(model, root_positions, local_quaternions, known)
+        guess_roots, guess_quaternions = baselines.first_guess(root_positions, local_quaternions, known)
+        return _difference(guess_roots, guess_quaternions, filled_roots, filled_quaternions, known)
+
+    model_frames = int(np.floor((num_frames - 1) / scale + 1e-9)) + 1
+    nearest = np.clip(np.rint(np.arange(num_frames) / scale).astype(np.int64), 0, model_frames - 1)
+    distance = np.abs(np.arange(num_frames) / scale - nearest)
+    # per model frame and joint, the take's key closest to it in time (-1 where none)
+    source = np.full((model_frames, known.shape[1]), -1)
+    best = np.full((model_frames, known.shape[1]), np.inf)
+    for frame, joint in zip(*np.nonzero(known), strict=True):
+        if distance[frame] < best[nearest[frame], joint]:
+            best[nearest[frame], joint] = distance[frame]
+            source[nearest[frame], joint] = frame
+    model_known = source >= 0
+    model_times = np.arange(model_frames) * scale
+    resampled_roots, resampled_quaternions = _resample(root_positions, local_quaternions, model_times)
+    model_roots = np.where(model_known[:, :1], root_positions[np.maximum(source[:, 0], 0)], resampled_roots)
+    model_quaternions = np.where(
+        model_known[..., None],
+        local_quaternions[np.maximum(source, 0), np.arange(known.shape[1])],
+        resampled_quaternions,
+    )
+    filled_roots, filled_quaternions = _fill_windows(model, model_roots, model_quaternions, model_known)
+    guess_roots, guess_quaternions = baselines.first_guess(model_roots, model_quaternions, model_known)
+    step, turn = _difference(guess_roots, guess_quaternions, filled_roots, filled_quaternions, model_known)
+    step, turn = _resample(step, turn, np.arange(num_frames) / scale)
+    return np.where(known[:, :1], 0.0, step), np.where(known[..., None], [1.0, 0.0, 0.0, 0.0], turn)
+
+
+def _difference(guess_roots, guess_quaternions, filled_roots, filled_quaternions, known):
+    """(root step, turn after the guess) from the guess to the filled motion, none at known frames."""
+    turn = rotations.quaternion_multiply(rotations.quaternion_invert(guess_quaternions), filled_quaternions)
+    turn = rotations.standardize_quaternion(turn)  # the short way, so that turns interpolate
+    step = filled_roots - guess_roots
+    return np.where(known[:, :1], 0.0, step), np.where(known[..., None], [1.0, 0.0, 0.0, 0.0], turn)
+
+
+def _resample(root_positions: np.ndarray, local_quaternions: np.ndarray, frames: np.ndarray):
+    """Values at fractional ``frames`` (N,) by linear interpolation of positions and normalised
+    interpolation of quaternions (which must be sign-continuous, as the first guess's are)."""
+    last = len(root_positions) - 1
+    before = np.clip(np.floor(frames).astype(np.int64), 0, last)
+    after = np.minimum(before + 1, last)
+    weight = np.clip(frames - before, 0.0, 1.0)[:, None]
+    roots = (1.0 - weight) * root_positions[before] + weight * root_positions[after]
+    quaternions = (1.0 - weight[..., None]) * local_quaternions[before] + weight[..., None] * local_quaternions[after]
+    return roots, rotations.normalize_quaternion(quaternions)
+
+
+# A held-out key tells about the model's fill only where leaving it out opens a real gap, in frames of the
+# model's rate; and the weights trust the model as if this many frames of held-out keys had agreed with it
+# (it is far better than the first guess on its own data, and a few held-out frames say little).
+SHORTEST_HELD_OUT_GAP = 3
+PRIOR_HELD_OUT_FRAMES = 2.0
+
+
+def held_out_keys(known: np.ndarray, longest_gap: float) -> np.ndarray:
+    """(T,) every other keyed frame between the first and the last (a keyed frame: every joint
+    known), where leaving it out leaves a gap of at most ``longest_gap`` frames."""
+    keyed = np.flatnonzero(known.all(axis=1))
+    held_out = np.zeros(len(known), dtype=bool)
+    for previous, frame, following in zip(keyed[0:-2:2], keyed[1:-1:2], keyed[2::2], strict=True):
+        held_out[frame] = following - previous - 1 <= longest_gap
+    return held_out
+
+
+def held_out_weights(model: MotionModel, motion: Motion, known: np.ndarray, scale: float) -> tuple[float, float]:
+    """How much of the model's correction to keep, (root position, pose) each in [0, 1]: refill the take
+    with every other key left out, and take the share of the correction at those keys that brings the
+    guess closest to them (least squares over the root's positions, and over every joint's position
+    relative to the root), shrunk towards 1 by :data:`PRIOR_HELD_OUT_FRAMES`."""
+    held_out = held_out_keys(known, (model.window_length - 2) * scale)
+    gaps = _gap_lengths(~known | held_out[:, None])
+    held_out &= gaps >= SHORTEST_HELD_OUT_GAP * scale
+    if not held_out.any():
+        return 1.0, 1.0
+    thinned = known & ~held_out[:, None]
+    roots, quaternions = motion.root_positions, motion.local_quaternions
+    guess_roots, guess_quaternions = baselines.first_guess(roots, quaternions, thinned, scale)
+    step, turns = model_correction(model, roots, quaternions, thinned, scale)
+    frames = held_out
+    model_quaternions = rotations.quaternion_multiply(guess_quaternions[frames], turns[frames])
+
+    def pose(local):  # joint positions relative to the root
+        return forward_kinematics_quaternion(local, np.zeros((len(local), 3)), motion.skeleton)[1]
+
+    truth_pose, guess_pose = pose(quaternions[frames]), pose(guess_quaternions[frames])
+    pose_weight = _least_squares_share(truth_pose - guess_pose, pose(model_quaternions) - guess_pose, frames.sum())
+    root_weight = _least_squares_share(roots[frames] - guess_roots[frames], step[frames], frames.sum())
+    return root_weight, pose_weight
+
+
+def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: int) -> float:
+    """argmin over w in [0, 1] of |error - w correction|^2, with PRIOR_HELD_OUT_FRAMES frames' worth of
+    agreement (w = 1) added."""
+    power = float((correction * correction).sum())
+    if power < 1e-12:
+        return 1.0
+    prior = PRIOR_HELD_OUT_FRAMES / num_frames * power
+    return float(np.clip((float((error * correction).sum()) + prior) / (power + prior), 0.0, 1.0))
+
+
+def _gap_lengths(unknown: np.ndarray) -> np.ndarray:
+    """(T,) the length of the run of frames with any unknown joint that each frame lies in (0 outside)."""
+    frame_unknown = unknown.any(axis=1)
+    lengths = np.zeros(len(frame_unknown), dtype=np.int64)
+    start = None
+    for frame, value in enumerate(np.append(frame_unknown, False)):
+        if value and start is None:
+            start = frame
+        elif not value and start is not None:
+            lengths[start:frame] = frame - start
+            start = None
+    return lengths
+
+
+def _window_starts(known: np.ndarray, window: int) -> np.ndarray:
+    """Windows every quarter window, and one centred on each gap between two keys that fits in one,
+    so that how long a gap may be does not depend on where it lies."""
+    num_frames = len(known)
     if num_frames <= window:
         return np.array([0])
+    last_start = num_frames - window
     stride = max(1, window // 4)
-    return np.unique(np.append(np.arange(0, num_frames - window + 1, stride), num_frames - window))
+    previous_key, next_key = baselines._previous_and_next_keys(known)
+    gaps = np.unique(np.stack([previous_key[~known], next_key[~known]], axis=-1), axis=0)
+    inside = (gaps[:, 0] >= 0) & (gaps[:, 1] < num_frames) & (gaps[:, 1] - gaps[:, 0] <= window - 1)
+    centred = (gaps[inside].sum(axis=1) - (window - 1)) // 2
+    starts = np.concatenate([np.arange(0, last_start + 1, stride), [last_start], np.clip(centred, 0, last_start)])
+    return np.unique(starts)
 
 
-def _fill_with_model(model: MotionModel, root_positions, local_quaternions, known):
+def _fill_windows(model: MotionModel, root_positions, local_quaternions, known):
+    """The model over the whole clip in overlapping windows of its length, blended."""
     num_frames, num_joints = known.shape
     window = model.window_length
-    starts = _window_starts(num_frames, window)
+    starts = _window_starts(known, window)
     previous_key, next_key = baselines._previous_and_next_keys(known)
 
     # Short clips are padded to one whole window with unknown frames, thrown away afterwards. The first guess
@@ -125,53 +296,42 @@ def _fill_with_model(model: MotionModel, root_positions, local_quaternions, know
         known_padded,
     )
 
-    frames = starts[:, None] + np.arange(window)  # (K, W)
-    window_roots, window_quaternions, window_known = (
-        root_padded[frames],
-        quaternions_padded[frames],
-        known_padded[frames],
-    )
-    offset, turn = framing.canonical_transform(
-        window_roots, window_quaternions[..., 0, :], min(REFERENCE_FRAME, window - 1)
-    )
-    canonical_roots, canonical_root_rotations = framing.apply_transform(
-        window_roots, window_quaternions[..., 0, :], offset, turn
-    )
-    canonical_quaternions = window_quaternions.copy()
-    canonical_quaternions[..., 0, :] = canonical_root_rotations
-
-    filled_roots, filled_quaternions = [], []
-    for batch in range(0, len(starts), WINDOWS_PER_BATCH):
-        part = slice(batch, batch + WINDOWS_PER_BATCH)
-        roots, quaternions = model.complete(canonical_roots[part], canonical_quaternions[part], window_known[part])
-        filled_roots.append(roots)
-        filled_quaternions.append(quaternions)
-    roots = np.concatenate(filled_roots)
-    quaternions = np.concatenate(filled_quaternions)
-    roots, root_rotations = framing.undo_transform(roots, quaternions[..., 0, :], offset, turn)
-    quaternions[..., 0, :] = root_rotations
-
     # A window helps a frame only if it also holds the keys around it; inside that, trust its centre most.
     position_in_window = np.arange(window)
     taper = np.minimum(position_in_window + 1, window - position_in_window).astype(np.float64)
     weight_sum = np.zeros((padded_frames, num_joints))
     root_sum = np.zeros((padded_frames, 3))
     quaternion_sum = np.zeros((padded_frames, num_joints, 4))
-    reference = quaternions_padded
-    for k, start in enumerate(starts):
-        span = slice(start, start + window)
-        end = start + window
-        inside = frames[k] < num_frames
-        prev_k = previous_key[np.clip(frames[k], 0, num_frames - 1)]
-        next_k = next_key[np.clip(frames[k], 0, num_frames - 1)]
-        holds_keys = ((prev_k < 0) | (prev_k >= start)) & ((next_k >= num_frames) | (next_k < end)) & inside[:, None]
-        weight = holds_keys * taper[:, None]
-        aligned = np.where(
-            (quaternions[k] * reference[span]).sum(-1, keepdims=True) < 0, -quaternions[k], quaternions[k]
+    for batch in range(0, len(starts), WINDOWS_PER_BATCH):
+        batch_starts = starts[batch : batch + WINDOWS_PER_BATCH]
+        frames = batch_starts[:, None] + np.arange(window)  # (K, W)
+        window_roots, window_quaternions = root_padded[frames], quaternions_padded[frames]
+        offset, turn = framing.canonical_transform(
+            window_roots, window_quaternions[..., 0, :], min(REFERENCE_FRAME, window - 1)
         )
-        weight_sum[span] += weight
-        quaternion_sum[span] += weight[..., None] * aligned
-        root_sum[span] += weight[:, :1] * roots[k]
+        canonical_roots, canonical_root_rotations = framing.apply_transform(
+            window_roots, window_quaternions[..., 0, :], offset, turn
+        )
+        window_quaternions = window_quaternions.copy()
+        window_quaternions[..., 0, :] = canonical_root_rotations
+        roots, quaternions = model.complete(canonical_roots, window_quaternions, known_padded[frames])
+        roots, root_rotations = framing.undo_transform(roots, quaternions[..., 0, :], offset, turn)
+        quaternions[..., 0, :] = root_rotations
+        for k, start in enumerate(batch_starts):
+            span = slice(start, start + window)
+            inside = frames[k] < num_frames
+            prev_k = previous_key[np.clip(frames[k], 0, num_frames - 1)]
+            next_k = next_key[np.clip(frames[k], 0, num_frames - 1)]
+            holds_keys = (
+                ((prev_k < 0) | (prev_k >= start)) & ((next_k >= num_frames) | (next_k < start + window))
+            ) & inside[:, None]
+            weight = holds_keys * taper[:, None]
+            aligned = np.where(
+                (quaternions[k] * quaternions_padded[span]).sum(-1, keepdims=True) < 0, -quaternions[k], quaternions[k]
+            )
+            weight_sum[span] += weight
+            quaternion_sum[span] += weight[..., None] * aligned
+            root_sum[span] += weight[:, :1] * roots[k]
 
     unknown = ~known
     uncovered = unknown & (weight_sum[:num_frames] == 0)

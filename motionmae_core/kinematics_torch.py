@@ -71,4 +71,15 @@ def mirror_motion(
     position_sign[symmetry.axis] = -1
     quaternion_sign = torch.cat([position_sign.new_ones(1), -position_sign]).to(local_quaternions)
     partners = torch.as_tensor(symmetry.partners, device=local_quaternions.device)
-    return root_positions * position_sign, local_quaternions[..., partners, :] * quaternion_sign
+    mirrored = local_quaternions[..., partners, :] * quaternion_sign
+    if symmetry.rest_turns is None:
+        return root_positions * position_sign, mirrored
+    # local rotation K_parent^-1 (M L_partner M) K_j, from the global M G_partner M K_j of every joint
+    turns, parent_turns = (
+        torch.as_tensor(value, dtype=local_quaternions.dtype, device=local_quaternions.device)
+        for value in (symmetry.rest_turns, symmetry.parent_rest_turns)
+    )
+    mirrored = rotations_torch.quaternion_multiply(
+        rotations_torch.quaternion_invert(parent_turns), rotations_torch.quaternion_multiply(mirrored, turns)
+    )
+    return root_positions * position_sign, mirrored

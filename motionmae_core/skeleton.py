@@ -45,12 +45,9 @@ class Skeleton:
     def children(self, joint: int) -> list[int]:
         return [j for j, p in enumerate(self.parents) if p == joint]
 
-    def mirror_symmetry(self) -> MirrorSymmetry | None:
-        """How this skeleton maps onto its mirror image, or None where it does not: left and right
-        joints (their sides as :func:`.bone_names.split_name` reads them) swap, and every joint's
-        offset must be the reflection of its partner's through one coordinate plane of the parents'
-        frames. Human3.6M's skeleton is (the plane x = 0); Bandai-Namco-2's is not (its right limbs'
-        bone frames are turned against the left ones')."""
+    def side_partners(self) -> np.ndarray | None:
+        """(J,) each joint's counterpart on the other side (itself on the midline), by name; None where a
+        side has no counterpart, the hierarchy is not symmetric, or no joint has a side."""
         split = [bone_names.split_name(name) for name in self.names]
         by_side = {(tuple(words), side, number): joint for joint, (words, side, number) in enumerate(split)}
         opposite = {"L": "R", "R": "L"}
@@ -63,7 +60,46 @@ class Skeleton:
         if np.any(partners < 0) or np.array_equal(partners, np.arange(self.num_joints)):
             return None
         partner_parents = np.where(self.parents[partners] < 0, -1, partners[self.parents[partners].clip(0)])
-        if not np.array_equal(partner_parents, self.parents):
+        return partners if np.array_equal(partner_parents, self.parents) else None
+
+    def mirror_symmetry_from_pose(self, pose: np.ndarray, axis: int = 2) -> MirrorSymmetry | None:
+        """The mirror image of a skeleton whose sides' bone frames are turned against each other
+        (Bandai-Namco-2's), from one of its poses (local quaternions (J, 4)) that is symmetric about
+        the plane where world coordinate ``axis`` is zero: a joint's mirrored global rotation is its
+        partner's reflected, M G_partner M, followed by the fixed turn K_j that takes the partner's
+        frame convention onto the joint's own. K_j is read off the pose, then corrected by the
+        smallest turn that takes the joint's bone (its first child's offset) exactly onto the
+        reflection of the partner's (the best fit where it has several children), so that the mirrored
+        motion's positions are the reflection."""
+        partners = self.side_partners()
+        if partners is None:
+            return None
+        reflection = np.ones(3)
+        reflection[axis] = -1.0
+        reflect = np.diag(reflection)
+        global_rotations = forward_kinematics(rotations.quaternion_to_matrix(np.asarray(pose)), np.zeros(3), self)[0]
+        mirrored = reflect @ global_rotations[partners] @ reflect
+        turns = np.swapaxes(mirrored, -1, -2) @ global_rotations
+        for joint in range(self.num_joints):
+            children = self.children(joint)
+            if not children:
+                continue
+            own = self.offsets[children] @ turns[joint].T
+            wanted = self.offsets[partners[children]] @ reflect
+            turns[joint] = _best_turn(own, wanted) @ turns[joint]
+        turns = rotations.matrix_to_quaternion(turns)
+        parent_turns = turns[np.maximum(self.parents, 0)]
+        parent_turns[0] = [1.0, 0.0, 0.0, 0.0]
+        return MirrorSymmetry(partners, axis, turns, parent_turns)
+
+    def mirror_symmetry(self) -> MirrorSymmetry | None:
+        """How this skeleton maps onto its mirror image, or None where it does not: left and right
+        joints (their sides as :func:`.bone_names.split_name` reads them) swap, and every joint's
+        offset must be the reflection of its partner's through one coordinate plane of the parents'
+        frames. Human3.6M's skeleton is (the plane x = 0); Bandai-Namco-2's is not (its right limbs'
+        bone frames are turned against the left ones')."""
+        partners = self.side_partners()
+        if partners is None:
             return None
         tolerance = 1e-3 * max(float(np.abs(self.offsets[1:]).max(initial=0.0)), 1e-9)
         for axis in range(3):
@@ -81,6 +117,24 @@ class MirrorSymmetry:
 
     partners: np.ndarray  # (J,) int
     axis: int
+    # (J, 4) per joint the turn K_j after the reflected partner's rotation, where the sides' bone frames differ,
+    # and (J, 4) its parent's (the identity for the root)
+    rest_turns: np.ndarray | None = None
+    parent_rest_turns: np.ndarray | None = None
+
+
+def _best_turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The rotation matrix taking vectors ``a`` (k, 3) closest onto ``b`` (k, 3): Kabsch's fit where they
+    span a plane, else the smallest turn of the one direction onto the other."""
+    u, singular, vt = np.linalg.svd(b.T @ a)
+    if len(a) > 1 and singular[1] > 1e-6 * singular[0]:
+        return u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+    a, b = a[0] / np.linalg.norm(a[0]), b[0] / np.linalg.norm(b[0])
+    axis = np.cross(a, b)
+    sine, cosine = np.linalg.norm(axis), float(a @ b)
+    if sine < 1e-12:
+        return np.eye(3)  # already aligned (a half turn cannot occur between a bone and its mirror)
+    return rotations.axis_angle_to_matrix(axis / sine * np.arctan2(sine, cosine))
 
 
 @dataclass

@@ -71,7 +71,7 @@ import torch.distributed
 from torch import nn
 from tqdm import tqdm
 
-from . import prediction, rotations_torch, windows
+from . import augmentation, prediction, rotations_torch, windows
 from .checkpoint import (
     checkpoint_config,
     checkpoint_skeleton,
@@ -80,11 +80,12 @@ from .checkpoint import (
     phase_model_from_checkpoint,
     save_checkpoint,
 )
-from .kinematics_torch import forward_kinematics, mirror_motion
+from .kinematics_torch import forward_kinematics
 from .model import masking
 from .model.config import DECODERS, MODEL_SIZES, model_config
 from .model.motionmae import FeatureStatistics, MotionMAE
 from .model.phase import PeriodicAutoencoder, curve_statistics, motion_curves
+from .retarget import natural_pose
 from .skeleton import Skeleton
 
 VALIDATION_FILE_STRIDE = 20  # every 20th file of the train split is held out for validation
@@ -188,6 +189,10 @@ class TrainingData:
     validation: WindowData
     description: dict  # where the data came from, for the checkpoint
 
+    @property
+    def is_h36m(self) -> bool:
+        return self.description["dataset"] == H36M
+
 
 H36M = "h36m"  # Human3.6M exponential maps (h3.6m/dataset): the H36M-PRED skeleton and splits
 TRAINING_DATASETS = (*windows.DATASETS, H36M)
@@ -196,8 +201,9 @@ TRAINING_DATASETS = (*windows.DATASETS, H36M)
 def load_training_data(
     data_dir, window: int, offset: int, dataset: str | None = None, progress: bool = True
 ) -> TrainingData:
-    """The train split of ``data_dir`` in windows: a BVH folder with every 20th file held out for
-    validation, or (``dataset="h36m"``) Human3.6M's train subjects with S11 for validation."""
+    """The train split of ``data_dir`` in windows: a BVH folder (or several, on one skeleton: a sequence
+    of folders) with every 20th file of each held out for validation, or (``dataset="h36m"``)
+    Human3.6M's train subjects with S11 for validation."""
     if dataset == H36M:
         train = prediction.load_h36m_windows(
             data_dir, prediction.TRAIN_SUBJECTS, window, offset, phases=prediction.TRAINING_PHASES
@@ -205,27 +211,40 @@ def load_training_data(
         kept_apart = prediction.load_h36m_windows(data_dir, prediction.VALIDATION_SUBJECTS, window, offset)
         validation_files = "subject " + ", ".join(prediction.VALIDATION_SUBJECTS)
         skeleton = train.skeleton
-        root_positions = np.concatenate([train.root_positions, kept_apart.root_positions])
-        local_quaternions = np.concatenate([train.local_quaternions, kept_apart.local_quaternions])
+        root_positions = np.concatenate([train.root_positions, kept_apart.root_positions]).astype(np.float32)
+        local_quaternions = np.concatenate([train.local_quaternions, kept_apart.local_quaternions]).astype(np.float32)
         held_out = np.arange(len(root_positions)) >= len(train)
+        data_dirs, datasets = [data_dir], [H36M]
+        frame_rate = float(prediction.FRAME_RATE_HZ)
     else:
-        loaded = windows.load_windows(data_dir, "train", window, offset, dataset=dataset, progress=progress)
-        skeleton, root_positions, local_quaternions = loaded.skeleton, loaded.root_positions, loaded.local_quaternions
-        held_out = loaded.file_index % VALIDATION_FILE_STRIDE == 0
+        data_dirs = [data_dir] if isinstance(data_dir, str | os.PathLike) else list(data_dir)
+        parts = [
+            windows.load_windows(folder, "train", window, offset, dataset=dataset, progress=progress)
+            for folder in data_dirs
+        ]
+        skeleton = parts[0].skeleton
+        for folder, part in zip(data_dirs[1:], parts[1:], strict=True):
+            windows.check_same_skeleton(skeleton, part.skeleton, str(folder), str(data_dirs[0]))
+        # float32 part by part: the float64 windows of all folders at once would need twice the memory
+        root_positions = np.concatenate([part.root_positions.astype(np.float32) for part in parts])
+        local_quaternions = np.concatenate([part.local_quaternions.astype(np.float32) for part in parts])
+        held_out = np.concatenate([part.file_index % VALIDATION_FILE_STRIDE == 0 for part in parts])
+        datasets = [dataset or windows.dataset_of(folder) for folder in data_dirs]
         validation_files = f"every {VALIDATION_FILE_STRIDE}th train file"
+        frame_rate = round(1.0 / parts[0].frame_time, 3)
+        del parts
     if held_out.all() or not held_out.any():
         raise ValueError(f"{data_dir}: too few train files to hold some out for validation")
-    all_windows = WindowData(
-        torch.from_numpy(root_positions.astype(np.float32)), torch.from_numpy(local_quaternions.astype(np.float32))
-    )
+    all_windows = WindowData(torch.from_numpy(root_positions), torch.from_numpy(local_quaternions))
     validation = np.flatnonzero(held_out)
     validation = validation[np.linspace(0, len(validation) - 1, min(VALIDATION_WINDOWS, len(validation))).astype(int)]
     description = {
-        "data_dir": str(Path(data_dir).resolve()),
-        "dataset": dataset or windows.dataset_of(data_dir),
+        "data_dir": ", ".join(str(Path(folder).resolve()) for folder in data_dirs),
+        "dataset": ", ".join(datasets),
         "split": "train",
         "window": window,
         "offset": offset,
+        "frame_rate": frame_rate,
         "train_windows": int((~held_out).sum()),
         "validation_windows": len(validation),
         "validation_files": validation_files,
@@ -568,7 +587,9 @@ def _train_model(
     train, validation = data.train.to(processes.device), data.validation.to(processes.device)
     frames, joints = model.window_length, data.skeleton.num_joints
     draw_mask = masking.STAGE_MASKS[masks]
-    symmetry = data.skeleton.mirror_symmetry()
+    symmetry = augmentation.mirror_symmetry(data.skeleton, natural_pose(data.skeleton))
+    # Human3.6M's prediction model learns from mirror images only (its recipe predates the rest)
+    augment = replace(augmentation.NO_AUGMENTATION, mirror=0.5) if data.is_h36m else augmentation.Augmentation()
 
     def draw_batch(generator):
         index = torch.randint(len(train), (settings.batch_size,), generator=generator).to(processes.device)
@@ -576,11 +597,7 @@ def _train_model(
             mask.to(processes.device) for mask in draw_mask(settings.batch_size, frames, joints, generator=generator)
         )
         root, quaternions = train.root_positions[index], train.local_quaternions[index]
-        if symmetry is not None:  # half the windows as their mirror image: twice the motion to learn from
-            mirrored = (torch.rand(settings.batch_size, generator=generator) < 0.5).to(processes.device)
-            mirror_root, mirror_quaternions = mirror_motion(root, quaternions, symmetry)
-            root = torch.where(mirrored[:, None, None], mirror_root, root)
-            quaternions = torch.where(mirrored[:, None, None, None], mirror_quaternions, quaternions)
+        root, quaternions = augmentation.augment_batch(root, quaternions, augment, symmetry, generator)
         return root, quaternions, known, scored
 
     def validate():
@@ -640,6 +657,7 @@ def pretrain(
         data = load_training_data(data_dir, config.window_length, settings.window_offset, dataset, processes.is_main)
         if phase_model is not None:
             _check_same_skeleton(checkpoint_skeleton(phase_source, phase_checkpoint), data, phase_checkpoint)
+        config = replace(config, frame_rate=data.description["frame_rate"])
         model = MotionMAE(config, data.skeleton, feature_statistics(data.skeleton, data.train))
         extra = {"size": size, "phase_checkpoint": None if phase_model is None else str(phase_checkpoint)}
         return _train_model("pretrain", run, data, model, phase_model, extra)
@@ -670,6 +688,8 @@ def finetune(
         phase_model = phase_model_from_checkpoint(source, path) if source["phase"] else None
         data = load_training_data(data_dir, model.window_length, settings.window_offset, dataset, processes.is_main)
         _check_same_skeleton(model.skeleton, data, path)
+        if model.config.frame_rate is None:  # a model written before the frame rate was recorded
+            model.config = replace(model.config, frame_rate=data.description["frame_rate"])
         if checkpoint is not None:
             masks = checkpoint["training"].get("masks", masks)
         extra = {"size": source["training"].get("size"), "init_checkpoint": init, "masks": masks}
@@ -685,9 +705,11 @@ def _settings_options(command):
             "--data",
             "data_dir",
             required=True,
+            multiple=True,
             type=click.Path(exists=True),
-            help="Folder of BVH files (Bandai-Namco-2 or LAFAN1 names) or a clip pack of its train split "
-            "(`motionmae pack`), or Human3.6M's h3.6m/dataset with --dataset h36m; its train split is used.",
+            help="Folder of BVH files (Bandai-Namco-1/2 or LAFAN1 names) or a clip pack of its train split "
+            "(`motionmae pack`), or Human3.6M's h3.6m/dataset with --dataset h36m; its train split is used. "
+            "Repeat it to train on several folders of one skeleton.",
         ),
         click.option(
             "--out",
@@ -718,6 +740,8 @@ def _settings_options(command):
 
 
 def _settings(stage: str, options: dict) -> TrainingConfig:
+    if options.get("dataset") == H36M or len(options["data_dir"]) == 1:
+        options["data_dir"] = options["data_dir"][0]
     threads = options.pop("threads")
     if threads:
         torch.set_num_threads(threads)

@@ -38,9 +38,13 @@ EVALUATION_WINDOW, EVALUATION_OFFSET = 65, 40  # test split, for the benchmarks
 
 _FILE_PATTERNS = {
     "bandai": re.compile(r"^dataset-2_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<number>\d+)\.bvh$"),
+    "bandai1": re.compile(r"^dataset-1_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<number>\d+)\.bvh$"),
     "lafan1": re.compile(r"^(?P<theme>[A-Za-z]+)(?P<take>\d+)_subject(?P<subject>\d+)\.bvh$"),
 }
 DATASETS = tuple(_FILE_PATTERNS)
+# Bandai-Namco-1's test split is whole contents that no training file holds (a gesture, a kick, a side step), so
+# that its benchmark measures motions a model trained on the train split (and on Bandai-Namco-2) has not seen
+BANDAI_1_TEST_CONTENTS = ("byebye", "kick", "walk-left")
 SPLITS = ("train", "test")
 _CACHE_FORMAT = 1  # bump when what is cached changes
 
@@ -69,8 +73,8 @@ def dataset_of(data_dir: str | os.PathLike) -> str:
 
 
 def split_of(file_name: str, dataset: str) -> str:
-    """'test' or 'train': Bandai-Namco-2 files numbered by a multiple of 5 and
-    LAFAN1's subject 5 are the test split."""
+    """'test' or 'train': Bandai-Namco-2 files numbered by a multiple of 5, Bandai-Namco-1 files of the
+    contents :data:`BANDAI_1_TEST_CONTENTS` and LAFAN1's subject 5 are the test split."""
     if dataset not in _FILE_PATTERNS:
         raise ValueError(f"unknown dataset {dataset!r}; expected one of {', '.join(DATASETS)}")
     match = _FILE_PATTERNS[dataset].match(file_name)
@@ -78,6 +82,8 @@ def split_of(file_name: str, dataset: str) -> str:
         raise ValueError(f"{file_name}: not a {dataset} file name")
     if dataset == "bandai":
         return "test" if int(match["number"]) % 5 == 0 else "train"
+    if dataset == "bandai1":
+        return "test" if match["content"] in BANDAI_1_TEST_CONTENTS else "train"
     return "test" if int(match["subject"]) == 5 else "train"
 
 
@@ -294,7 +300,7 @@ def _parse_clips(data_dir: Path, names: list[str], progress: bool) -> _Clips:
         if skeleton is None:
             skeleton, frame_time, first = motion.skeleton, motion.frame_time, name
         else:
-            _check_same_skeleton(skeleton, motion.skeleton, name, first)
+            check_same_skeleton(skeleton, motion.skeleton, name, first)
             if not np.isclose(motion.frame_time, frame_time, rtol=1e-4):
                 raise ValueError(f"{name}: frame time {motion.frame_time} differs from {first}'s {frame_time}")
         root_positions.append(motion.root_positions)
@@ -309,14 +315,20 @@ def _parse_clips(data_dir: Path, names: list[str], progress: bool) -> _Clips:
     )
 
 
-def _check_same_skeleton(expected: Skeleton, found: Skeleton, name: str, first: str) -> None:
-    # the root's offset is unused (the root position is part of the motion), so it may differ
+# Bone offsets may differ by this share of the longest bone: Bandai-Namco-1's headers differ by 0.4 mm on a
+# 45 cm bone, far below what a capture resolves; the windows take the first file's offsets.
+OFFSET_TOLERANCE = 2e-3
+
+
+def check_same_skeleton(expected: Skeleton, found: Skeleton, name: str, first: str) -> None:
+    # the root's offset and the End Sites are unused (the root position is part of the motion), so they may differ
+    tolerance = OFFSET_TOLERANCE * float(np.abs(expected.offsets[1:]).max(initial=1.0))
     if (
         expected.names != found.names
         or not np.array_equal(expected.parents, found.parents)
-        or not np.allclose(expected.offsets[1:], found.offsets[1:], atol=1e-4)
+        or not np.allclose(expected.offsets[1:], found.offsets[1:], rtol=0.0, atol=tolerance)
     ):
-        raise ValueError(f"{name}: skeleton differs from {first}'s; windows need one skeleton per directory")
+        raise ValueError(f"{name}: skeleton differs from {first}'s; windows need one skeleton")
 
 
 def _read_clip_pack(path: Path, split: str, dataset: str | None) -> _Clips:

@@ -137,8 +137,11 @@ def test_cubic_between_keys_bends_a_long_gap_as_much_as_one_of_bend_frames():
 
 
 class RecordingModel(EchoModel):
+    """Keeps what the fill itself hands it (a later call checks the fill on held-out keys)."""
+
     def complete(self, root_positions, local_quaternions, known):
-        self.given = (root_positions.copy(), local_quaternions.copy(), known.copy())
+        if not hasattr(self, "given"):
+            self.given = (root_positions.copy(), local_quaternions.copy(), known.copy())
         return super().complete(root_positions, local_quaternions, known)
 
 

@@ -37,6 +37,9 @@ class ModelConfig:
     attention: str = "divided"  # divided: over time per joint, then over joints per frame; joint: over all tokens
     decoder: str = "K+P"
     phase: PhaseConfig = field(default_factory=PhaseConfig)
+    # frames per second of the motion it was trained on: the engine fills takes of other rates at this one
+    # (None: unknown, as in files written before it was recorded; takes are then filled frame for frame)
+    frame_rate: float | None = None
 
     def __post_init__(self):
         if self.attention not in ATTENTION_KINDS:
@@ -49,6 +52,10 @@ class ModelConfig:
     @property
     def uses_kinematics(self) -> bool:
         return self.decoder.startswith("K")
+
+    @property
+    def frame_time(self) -> float | None:
+        return 1.0 / self.frame_rate if self.frame_rate else None
 
     @property
     def uses_phase(self) -> bool:

@@ -247,6 +247,11 @@ class MotionMAE(nn.Module):
     def window_length(self) -> int:
         return self.config.window_length
 
+    @property
+    def frame_time(self) -> float | None:
+        """Seconds per frame of the motion it was trained on (None where the file does not say)."""
+        return self.config.frame_time
+
     @torch.no_grad()
     def complete(self, root_positions, local_quaternions, known):
         """Fills a batch of windows in the canonical frame: root positions (B, T, 3), local

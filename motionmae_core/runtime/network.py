@@ -67,6 +67,7 @@ class RuntimeModel:
         activation = ACTIVATIONS[weights.activation]
         self.config = config
         self.window_length = config.window_length
+        self.frame_time = config.frame_time
         self.skeleton = weights.skeleton
         self.position_mean = weights.statistics["position_mean"]  # (J, 3)
         self.position_std = weights.statistics["position_std"]

@@ -36,7 +36,7 @@ FEATURES_PER_TOKEN = 9  # global position (3) + local 6D rotation (6)
 STATISTICS = {"position_mean": 3, "position_std": 3, "rotation_mean": 6, "rotation_std": 6}
 # the model configuration's settings; "phase" only shapes the training loss
 NETWORK_SETTINGS = ("window_length", "width", "depth", "heads", "mlp_ratio", "attention", "decoder")
-CONFIG_SETTINGS = (*NETWORK_SETTINGS, "phase")
+CONFIG_SETTINGS = (*NETWORK_SETTINGS, "phase", "frame_rate")
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,11 @@ class NetworkConfig:
     mlp_ratio: int
     attention: str
     decoder: str
+    frame_rate: float | None = None  # of the training data; None in files written before it was recorded
+
+    @property
+    def frame_time(self) -> float | None:
+        return 1.0 / self.frame_rate if self.frame_rate else None
 
     @property
     def uses_kinematics(self) -> bool:
@@ -70,7 +75,10 @@ class NetworkConfig:
             raise ValueError(
                 f"model configuration with unknown settings {sorted(unknown)} or missing settings {sorted(missing)}"
             )
-        config = cls(**{name: values[name] for name in NETWORK_SETTINGS})
+        config = cls(**{name: values[name] for name in NETWORK_SETTINGS}, frame_rate=values.get("frame_rate"))
+        rate = config.frame_rate
+        if rate is not None and (isinstance(rate, bool) or not isinstance(rate, int | float) or not rate > 0):
+            raise ValueError(f"frame rate must be a positive number, not {rate!r}")
         sizes = (config.window_length, config.width, config.depth, config.heads, config.mlp_ratio)
         if not all(isinstance(size, int) and size > 0 for size in sizes):
             raise ValueError(f"sizes must be positive integers: {sizes}")
