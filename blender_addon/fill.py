@@ -87,6 +87,7 @@ class ArmatureMotion:
     bone_quaternions: np.ndarray  # (T, N, 4) the rig's bone rotations: mapped bones' on known frames, chains' on all
     bone_locations: np.ndarray  # (T, N, 3) likewise for locations: the root bone's and its chain's
     motion: object  # core_skeleton.Motion in the model's axes
+    curves: object  # core_skeleton.Motion: what the F-curves give on every frame now, in the model's axes
 
     @property
     def num_frames(self) -> int:
@@ -212,13 +213,19 @@ def read_armature_motion(armature, scene, method="interpolation", extra_frames: 
         bone_quaternions[:, bone] = _pose_quaternions(pose_bone, rotation.values(frames))
         bone_locations[:, bone] = keys.bone_channels(fcurves, pose_bone, "location").values(frames)
 
+    # what the animator's curves give between the keys, for the engine to fall back on
+    curve_quaternions, curve_locations = bone_quaternions.copy(), bone_locations.copy()
+    for joint, (pose_bone, rotation) in enumerate(zip(pose_bones, rotations, strict=True)):
+        if rotation is not None and animated[joint]:
+            values = rotation.values(frames)
+            curve_quaternions[:, mapping.joint_bones[joint]] = _pose_quaternions(pose_bone, values)
+    curve_locations[:, mapping.joint_bones[0]] = root_location.values(frames)
+
+    frame_time = scene.render.fps_base / scene.render.fps
     root_positions, local_quaternions = retarget.rig_to_model(mapping, bone_quaternions, bone_locations)
-    motion = core_skeleton.Motion(
-        skeleton,
-        root_positions,
-        local_quaternions,
-        frame_time=scene.render.fps_base / scene.render.fps,
-        name=armature.name,
+    motion = core_skeleton.Motion(skeleton, root_positions, local_quaternions, frame_time, name=armature.name)
+    curves = core_skeleton.Motion(
+        skeleton, *retarget.rig_to_model(mapping, curve_quaternions, curve_locations), frame_time, name=armature.name
     )
     return ArmatureMotion(
         armature,
@@ -234,6 +241,7 @@ def read_armature_motion(armature, scene, method="interpolation", extra_frames: 
         bone_quaternions,
         bone_locations,
         motion,
+        curves,
     )
 
 
@@ -282,9 +290,9 @@ def _bone_rows(data: ArmatureMotion, selected_bones_only: bool) -> np.ndarray:
     )
 
 
-def _run_engine(data: ArmatureMotion, method):
+def _run_engine(data: ArmatureMotion, method, fallback=None):
     try:
-        return engine.fill_motion(data.motion, data.known, method)
+        return engine.fill_motion(data.motion, data.known, method, fallback)
     except engine.FillError as error:
         # the engine counts frames from the start of the arrays it was given
         raise MotionMAEError(
@@ -337,7 +345,8 @@ def fill_gaps(
     if not gaps.any():
         raise MotionMAEError(f"No gaps to fill on '{armature.name}' ({scope.lower()} scope): every frame is keyed")
     write = gaps & _every_nth_after_key(data.keyed, key_step)
-    filled = _run_engine(data, method)
+    # between keys, the model's fill leans towards the curves the animator has where it does worse on held-out keys
+    filled = _run_engine(data, method, fallback=data.curves)
     _write(data, filled, write, style)
     return FillReport(
         gaps=_count_runs(gaps.any(axis=1)),

@@ -156,7 +156,7 @@ def fill_and_compare_with_engine(bpy, armature, keyed_frames):
     scene = bpy.context.scene
     method = fill.resolve_method("")  # what the operator runs: the shipped model, when there is one
     data = fill.read_armature_motion(armature, scene, method)
-    expected = engine.fill_motion(data.motion, data.known, method)
+    expected = engine.fill_motion(data.motion, data.known, method, data.curves)
     before = snapshot(armature)
     assert run_operator(bpy, "fill_gaps", method="MODEL", scope="ALL") == {"FINISHED"}
     after = snapshot(armature)
@@ -218,7 +218,7 @@ def test_fill_euler_bones_keeps_curves_continuous(addon, empty_blend, clip_path)
     block(armature, EVERY_TENTH)
     method = fill.resolve_method("")
     data = fill.read_armature_motion(armature, bpy.context.scene, method)
-    expected = engine.fill_motion(data.motion, data.known, method)
+    expected = engine.fill_motion(data.motion, data.known, method, data.curves)
     assert run_operator(bpy, "fill_gaps", method="MODEL") == {"FINISHED"}
     filled = fill.read_armature_motion(armature, bpy.context.scene, method)
     np.testing.assert_allclose(

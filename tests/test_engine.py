@@ -197,3 +197,80 @@ def test_bad_input_is_refused():
     model = EchoModel(other)
     with pytest.raises(engine.FillError, match="missing joints: Chest"):
         engine.fill_motion(motion, np.ones((40, 4), dtype=bool), model)
+
+
+class ShiftingModel(EchoModel):
+    """Lifts every hidden root position by a fixed step (up: the canonical frame turns about it): a
+    correction that is always wrong."""
+
+    def __init__(self, skeleton, step=(0.0, 20.0, 0.0), frame_time=None):
+        super().__init__(skeleton)
+        self.step = np.asarray(step)
+        self.frame_time = frame_time
+        self.window_frames = []
+
+    def complete(self, root_positions, local_quaternions, known):
+        self.window_frames.append(known.shape[1])
+        roots, quaternions = super().complete(root_positions, local_quaternions, known)
+        return np.where(known[..., :1], roots, roots + self.step), quaternions
+
+
+def test_a_gap_fits_wherever_it_lies():
+    """Windows are also centred on each gap, so the longest gap does not depend on where it starts."""
+    motion = make_motion(num_frames=212)
+    model = EchoModel(motion.skeleton)
+    for first_key in range(0, 212 - 65, 5):
+        known = np.ones((212, 4), dtype=bool)
+        known[first_key + 1 : first_key + 64] = False  # 63 frames between two keys: the most a window holds
+        engine.fill_motion(motion, known, model)
+    known[first_key + 64] = False
+    with pytest.raises(engine.FillError, match="at most 63 frames between two keys"):
+        engine.fill_motion(motion, known, model)
+
+
+def test_a_correction_that_misses_the_held_out_keys_is_mostly_left_out():
+    """Every other key left out and refilled: the model's root step misses them all, so it keeps only
+    the prior's share of it (2 of 2 + 8 held-out frames)."""
+    motion = make_motion(num_frames=170)
+    known = every_kth_frame(170, 4, 10)  # 18 keyed frames: keys 10, 30, ..., 150 are held out
+    model = ShiftingModel(motion.skeleton)
+    assert engine.held_out_keys(known, 63).sum() == 8
+    root_weight, pose_weight = engine.held_out_weights(model, motion, known, 1.0)
+    # the first guess itself misses the curved root path a little, which the lift does not help
+    assert root_weight == pytest.approx(2.0 / 10.0, abs=0.01) and pose_weight == 1.0
+    filled = engine.fill_motion(motion, known, model)
+    guess_root, _ = baselines.first_guess(motion.root_positions, motion.local_quaternions, known)
+    lift = np.where(known[:, :1], 0.0, root_weight * model.step)
+    np.testing.assert_allclose(filled.root_positions - guess_root, lift, atol=1e-9)
+
+
+def test_the_fallback_takes_the_share_the_model_loses():
+    motion = make_motion(num_frames=170)
+    known = every_kth_frame(170, 4, 10)
+    fallback = Motion(motion.skeleton, motion.root_positions + [0.0, 0.0, 5.0], motion.local_quaternions, 1 / 30)
+    model = ShiftingModel(motion.skeleton)
+    filled = engine.fill_motion(motion, known, model, fallback)
+    weight, _ = engine.held_out_weights(model, motion, known, 1.0)
+    guess_root, _ = baselines.first_guess(motion.root_positions, motion.local_quaternions, known)
+    expected = fallback.root_positions + weight * (guess_root + [0.0, 20.0, 0.0] - fallback.root_positions)
+    np.testing.assert_allclose(filled.root_positions[~known[:, 0]], expected[~known[:, 0]])
+
+
+def test_a_take_at_four_times_the_models_rate_is_filled_at_the_models_rate():
+    """A 120 fps take and a 30 fps model: the windows hold a quarter of the frames, and the model's
+    change comes back between the keys at the take's rate, none at the keys."""
+    motion = make_motion(num_frames=401)
+    motion = Motion(motion.skeleton, motion.root_positions, motion.local_quaternions, 1 / 120)
+    known = np.zeros((401, 4), dtype=bool)
+    known[[0, 80, 200, 320, 400]] = True  # gaps of up to 119 frames: 30 at the model's rate
+    model = ShiftingModel(motion.skeleton, frame_time=1 / 30)
+    assert engine.frame_scale(model, motion.frame_time) == pytest.approx(4.0)
+    step, _ = engine.model_correction(model, motion.root_positions, motion.local_quaternions, known, 4.0)
+    assert set(model.window_frames) == {65} and model.calls <= 3  # 101 model frames: two windows and a centred one
+    assert np.abs(step[known[:, 0]]).max() == 0.0
+    np.testing.assert_allclose(step[[40, 140, 260, 360]], np.tile([0.0, 20.0, 0.0], (4, 1)), atol=1e-9)
+    # next to a key the step ramps up over one frame of the model's rate
+    np.testing.assert_allclose(step[[1, 2, 3], 1], [5.0, 10.0, 15.0])
+    with pytest.raises(engine.FillError, match="does not fit"):
+        known[[80, 200]] = False
+        engine.fill_motion(motion, known, model)

@@ -684,7 +684,7 @@ def fill_and_compare(bpy, rig: DrivenRig, clip: Motion, keyed: np.ndarray, metho
     assert {path.split('"')[1] for path, _ in after} == set(rig.bones)  # bones for no joint are left alone
 
     root_positions, local = rig.read_back(bpy, NUM_FRAMES)
-    expected = engine.fill_motion(clip, keyed, method)
+    expected = engine.fill_motion(clip, keyed, method, data.curves)  # the same curves to fall back on
     differences = angles_between(local, expected.local_quaternions)[~keyed]
     np.testing.assert_allclose(root_positions, expected.root_positions, atol=0.1)  # centimetres
     return differences.mean(), differences.max()
