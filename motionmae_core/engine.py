@@ -170,7 +170,16 @@ def model_correction(
     guess_roots, guess_quaternions = baselines.first_guess(model_roots, model_quaternions, model_known)
     step, turn = _difference(guess_roots, guess_quaternions, filled_roots, filled_quaternions, model_known)
     step, turn = _resample(step, turn, np.arange(num_frames) / scale)
-    return np.where(known[:, :1], 0.0, step), np.where(known[..., None], [1.0, 0.0, 0.0, 0.0], turn)
+    # in a gap shorter than a few of the model's frames the keys' own cubic is closer than a correction moved
+    # by up to half a frame with the keys (at 120 fps: 0.04 against 0.05 cm at keys every 5 frames)
+    unchanged = known | (_gap_lengths_per_joint(known) < SHORTEST_CORRECTED_GAP * scale)
+    return np.where(unchanged[:, :1], 0.0, step), np.where(unchanged[..., None], [1.0, 0.0, 0.0, 0.0], turn)
+
+
+def _gap_lengths_per_joint(known: np.ndarray) -> np.ndarray:
+    """(T, J) the number of unknown frames in the gap each unknown frame lies in (between keys or beyond them)."""
+    previous, following = baselines._previous_and_next_keys(known)
+    return np.where(known, 0, following - previous - 1)
 
 
 def _difference(guess_roots, guess_quaternions, filled_roots, filled_quaternions, known):
@@ -193,6 +202,9 @@ def _resample(root_positions: np.ndarray, local_quaternions: np.ndarray, frames:
     return roots, rotations.normalize_quaternion(quaternions)
 
 
+# Gaps of fewer frames than this (of the model's rate) keep the take's own cubic when the take is filled at
+# the model's rate.
+SHORTEST_CORRECTED_GAP = 3
 # A held-out key tells about the model's fill only where leaving it out opens a real gap, in frames of the
 # model's rate; and the weights trust the model as if this many frames of held-out keys had agreed with it
 # (it is far better than the first guess on its own data, and a few held-out frames say little).

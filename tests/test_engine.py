@@ -271,6 +271,10 @@ def test_a_take_at_four_times_the_models_rate_is_filled_at_the_models_rate():
     np.testing.assert_allclose(step[[40, 140, 260, 360]], np.tile([0.0, 20.0, 0.0], (4, 1)), atol=1e-9)
     # next to a key the step ramps up over one frame of the model's rate
     np.testing.assert_allclose(step[[1, 2, 3], 1], [5.0, 10.0, 15.0])
+    # a gap of two of the model's frames keeps the take's own cubic
+    known[88] = True
+    step, _ = engine.model_correction(model, motion.root_positions, motion.local_quaternions, known, 4.0)
+    assert np.abs(step[81:88]).max() == 0.0 and np.abs(step[89:200]).max() > 0.0
     with pytest.raises(engine.FillError, match="does not fit"):
-        known[[80, 200]] = False
+        known[[80, 88, 200]] = False
         engine.fill_motion(motion, known, model)
