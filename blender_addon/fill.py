@@ -99,8 +99,20 @@ def _check_armature(armature) -> None:
     if not armature.data.bones:
         raise MotionMAEError(f"Armature '{armature.name}' has no bones")
     animation = armature.animation_data
+    if animation is not None and animation.action is None and keys.has_nla_strips(animation):
+        raise MotionMAEError(
+            f"Armature '{armature.name}' has no action to fill, only NLA strips: in the NLA editor, select "
+            "the strip to fill and press Tab to tweak its action, then fill again"
+        )
     if animation is None or animation.action is None:
         raise MotionMAEError(f"Armature '{armature.name}' has no action: key a few poses first")
+    action = animation.action
+    if not keys.is_editable(action):
+        source = f" from '{action.library.filepath}'" if action.library is not None else ""
+        raise MotionMAEError(
+            f"Action '{action.name}' is linked{source} and cannot be changed here: make it local "
+            "(Object > Relations > Make Local) or fill it in the file it comes from"
+        )
 
 
 def model_joints(method) -> tuple[tuple[str, ...], tuple[int, ...]]:
@@ -293,7 +305,8 @@ def _run_engine(data: ArmatureMotion, method):
 
 
 def _write(data: ArmatureMotion, filled, write: np.ndarray, style: keys.KeyStyle) -> None:
-    """Writes the filled motion's values as keys on the frames ``write`` (T, J) marks."""
+    """Writes the filled motion's values as keys on the frames ``write`` (T, J) marks, leaving the pose on
+    each joint's keyed frames as it was."""
     pose_quaternions, locations = retarget.model_to_rig(
         data.mapping, filled.root_positions, filled.local_quaternions, data.bone_quaternions, data.bone_locations
     )
@@ -309,7 +322,8 @@ def _write(data: ArmatureMotion, filled, write: np.ndarray, style: keys.KeyStyle
         values = retarget.continuous_quaternions(pose_quaternions[:, joint], data.keyed[:, joint])
         if mode == "AXIS_ANGLE":
             values = retarget.quaternion_to_blender_axis_angle(values)
-        keys.insert_keys(rotation, frames[write[:, joint]], values[write[:, joint]], style)
+        keyed = frames[data.keyed[:, joint]]
+        keys.insert_keys(rotation, frames[write[:, joint]], values[write[:, joint]], style, keyed)
     for mode, joints in euler_joints.items():
         # each Euler key must be compatible with the key before it, keyed or new, to keep the curves smooth
         keyed_values = np.stack([data.rotation_values[joint] for joint in joints], axis=1)
@@ -317,10 +331,11 @@ def _write(data: ArmatureMotion, filled, write: np.ndarray, style: keys.KeyStyle
             pose_quaternions[:, joints], mode, keyed_values, data.keyed[:, joints]
         )
         for column, joint in enumerate(joints):
-            rows = write[:, joint]
-            keys.insert_keys(data.rotations[joint], frames[rows], euler[rows, column], style)
+            rows, keyed = write[:, joint], frames[data.keyed[:, joint]]
+            keys.insert_keys(data.rotations[joint], frames[rows], euler[rows, column], style, keyed)
     if write[:, 0].any() and data.root_location.is_animated:
-        keys.insert_keys(data.root_location, frames[write[:, 0]], locations[write[:, 0]], style)
+        keyed = frames[data.keyed[:, 0]]
+        keys.insert_keys(data.root_location, frames[write[:, 0]], locations[write[:, 0]], style, keyed)
 
 
 def _count_runs(rows: np.ndarray) -> int:

@@ -6,15 +6,24 @@ and later keep them per slot, in a channelbag of a keyframe strip of a layer
 :func:`action_fcurves`, so the rest of the add-on does not care which.
 
 Values come from ``FCurve.evaluate`` rather than ``scene.frame_set``: it is
-fast and leaves the scene alone. New keys are appended with
+fast and leaves the scene alone. They are the keys' values: F-curve modifiers
+(noise, cycles...) are muted while evaluating, because they stay on the curve
+and apply to the new keys as much as to the old. New keys are appended with
 ``keyframe_points.add`` and ``foreach_set`` and then sorted by
 ``FCurve.update``, which never moves an existing key.
+
+An animator's keys stay as they were: locked F-curves are never written
+(what was left alone goes into the :func:`write_log`), and a component that
+had no key on some of the bone's key frames gets one there with the value it
+had, so new keys around it cannot change the pose the animator keyed.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
@@ -46,6 +55,31 @@ def action_fcurves(obj):
         channelbag = anim_utils.action_get_channelbag_for_slot(animation.action, animation.action_slot)
         return channelbag.fcurves if channelbag is not None else None
     return animation.action.fcurves
+
+
+def other_users(obj) -> list[str]:
+    """Names of the other data-blocks that the F-curves animating ``obj`` animate too: new keys change them.
+
+    From 4.4 an action's F-curves are per slot, and only the users of ``obj``'s slot share them.
+    """
+    animation = obj.animation_data
+    if animation is None or animation.action is None:
+        return []
+    if _slotted_actions():
+        slot = animation.action_slot
+        users = slot.users() if slot is not None else ()
+    else:
+        users = bpy.data.user_map(subset={animation.action})[animation.action]
+    return sorted(user.name for user in users if user != obj)
+
+
+def is_editable(action) -> bool:
+    """False for an action linked from another file: Blender does not let the animator change it."""
+    return action.library is None and getattr(action, "is_editable", True)
+
+
+def has_nla_strips(animation) -> bool:
+    return any(len(track.strips) for track in animation.nla_tracks)
 
 
 def new_fcurve(fcurves, data_path: str, index: int, group: str):
@@ -82,6 +116,11 @@ class Channels:
         return self.pose_bone.path_from_id(self.property_name)
 
     @property
+    def components_belong_together(self) -> bool:
+        """A rotation's components make one rotation: none of them is written without the others."""
+        return self.property_name != "location"
+
+    @property
     def is_animated(self) -> bool:
         return any(fcurve is not None and len(fcurve.keyframe_points) for fcurve in self.fcurves)
 
@@ -93,16 +132,31 @@ class Channels:
         return np.unique(np.round(np.concatenate(frames))).astype(np.int64)
 
     def values(self, frames: np.ndarray) -> np.ndarray:
-        """The property's values (len(frames), components) at integer frames; unanimated components hold
-        the pose bone's current value, as Blender poses them."""
+        """The keys' values (len(frames), components) at integer frames, without F-curve modifiers;
+        unanimated components hold the pose bone's current value, as Blender poses them."""
         current = getattr(self.pose_bone, self.property_name)
         result = np.empty((len(frames), len(self.fcurves)))
         for component, fcurve in enumerate(self.fcurves):
             if fcurve is None or not len(fcurve.keyframe_points):
                 result[:, component] = current[component]
             else:
-                result[:, component] = [fcurve.evaluate(float(frame)) for frame in frames]
+                result[:, component] = _evaluate_keys(fcurve, frames)
         return result
+
+    def describe(self, component: int) -> str:
+        return f"{self.pose_bone.name} {self.property_name}[{component}]"
+
+
+def _evaluate_keys(fcurve, frames: np.ndarray) -> list[float]:
+    """The curve through the keys alone at ``frames``: its modifiers muted meanwhile, then restored."""
+    modifiers = [modifier for modifier in fcurve.modifiers if not modifier.mute]
+    for modifier in modifiers:
+        modifier.mute = True
+    try:
+        return [fcurve.evaluate(float(frame)) for frame in frames]
+    finally:
+        for modifier in modifiers:
+            modifier.mute = False
 
 
 def _key_frames(fcurve, selected_only: bool) -> np.ndarray:
@@ -147,15 +201,84 @@ class KeyStyle:
         return cls(edit.keyframe_new_interpolation_type, edit.keyframe_new_handle_type)
 
 
-def insert_keys(channels: Channels, frames: np.ndarray, values: np.ndarray, style: KeyStyle) -> None:
-    """Adds keys at ``frames`` (none of which may hold a key yet) with ``values`` (len(frames), components)."""
+@dataclass
+class WriteLog:
+    """What :func:`insert_keys` left alone, for the operator's report."""
+
+    locked: list[str] = field(default_factory=list)  # each locked F-curve that was due new keys
+    unlocked_with_locked: int = 0  # unlocked F-curves left alone because they belong to a locked one's rotation
+
+
+_write_log: contextvars.ContextVar[WriteLog | None] = contextvars.ContextVar("motionmae_write_log", default=None)
+
+
+@contextlib.contextmanager
+def write_log():
+    """Collects what :func:`insert_keys` leaves alone while the ``with`` block runs."""
+    log = WriteLog()
+    token = _write_log.set(log)
+    try:
+        yield log
+    finally:
+        _write_log.reset(token)
+
+
+def insert_keys(
+    channels: Channels, frames: np.ndarray, values: np.ndarray, style: KeyStyle, key_frames: np.ndarray = ()
+) -> None:
+    """Adds keys at ``frames`` (none of which may hold a key yet) with ``values`` (len(frames), components).
+
+    ``key_frames`` are the frames the animator keyed the bone on: there each component ends up evaluating
+    to exactly what it did before, with a key of its old value where the new keys would move it. A locked
+    F-curve gets no keys, nor do the other components of its rotation.
+    """
     if not len(frames):
         return
+    locked = [
+        component for component, fcurve in enumerate(channels.fcurves) if fcurve is not None and is_locked(fcurve)
+    ]
+    _log_locked(channels, locked)
+    if locked and channels.components_belong_together:
+        return
+    key_frames = np.asarray(key_frames, dtype=np.int64)
+    key_values = channels.values(key_frames)
     for component, fcurve in enumerate(channels.fcurves):
+        if component in locked:
+            continue
         if fcurve is None:
             fcurve = new_fcurve(channels.collection, channels.data_path, component, channels.pose_bone.name)
             channels.fcurves[component] = fcurve
         _append_points(fcurve, frames, values[:, component], style)
+        _hold_values(fcurve, key_frames, key_values[:, component], style)
+
+
+def is_locked(fcurve) -> bool:
+    """Locked in the editors, itself or through its group: Blender's own keying refuses it."""
+    return fcurve.lock or (fcurve.group is not None and fcurve.group.lock)
+
+
+def _log_locked(channels: Channels, locked: list[int]) -> None:
+    log = _write_log.get()
+    if log is None or not locked:
+        return
+    log.locked += [channels.describe(component) for component in locked]
+    if channels.components_belong_together:
+        log.unlocked_with_locked += len(channels.fcurves) - len(locked)
+
+
+def _hold_values(fcurve, frames: np.ndarray, values: np.ndarray, style: KeyStyle) -> None:
+    """Keys ``fcurve`` with ``values`` on those of ``frames`` where it has no key and no longer evaluates to them.
+
+    A key moves the curve only between its neighbouring keys (and, through automatic handles, one key
+    further), so this usually ends after one round; each round keys at least one more frame.
+    """
+    while True:
+        unkeyed = ~np.isin(frames, np.round(_key_frames(fcurve, selected_only=False)))
+        moved = np.zeros(len(frames), dtype=bool)
+        moved[unkeyed] = np.array(_evaluate_keys(fcurve, frames[unkeyed])) != values[unkeyed]
+        if not moved.any():
+            return
+        _append_points(fcurve, frames[moved], values[moved], style)
 
 
 def _append_points(fcurve, frames: np.ndarray, values: np.ndarray, style: KeyStyle) -> None:

@@ -22,12 +22,38 @@ class _MotionMAEOperator(_ArmatureOperator):
         settings = context.scene.motionmae
         try:
             method = fill.resolve_method(preferences.model_path(context), use_model=settings.method == "MODEL")
-            report = self.run(context, settings, method, keys.KeyStyle.from_preferences(context.preferences))
+            with keys.write_log() as log:
+                report = self.run(context, settings, method, keys.KeyStyle.from_preferences(context.preferences))
         except fill.MotionMAEError as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
-        self.report({"INFO"}, report.message())
+        warnings = [*_locked_warnings(log), *_shared_action_warnings(context.active_object)]
+        self.report({"WARNING"} if warnings else {"INFO"}, "; ".join([report.message(), *warnings]))
         return {"FINISHED"}
+
+
+def _plural(count: int, noun: str) -> str:
+    return f"{count} {noun}{'' if count == 1 else 's'}"
+
+
+def _locked_warnings(log: keys.WriteLog) -> list[str]:
+    if not log.locked:
+        return []
+    names = ", ".join(log.locked[:3]) + (", ..." if len(log.locked) > 3 else "")
+    warning = f"skipped {_plural(len(log.locked), 'locked curve')} ({names})"
+    if log.unlocked_with_locked:
+        warning += f" and the {_plural(log.unlocked_with_locked, 'unlocked curve')} of the same rotations"
+    return [warning]
+
+
+def _shared_action_warnings(armature) -> list[str]:
+    """The keys went into F-curves that animate other data-blocks too: they changed as well."""
+    others = keys.other_users(armature)
+    if not others:
+        return []
+    action = armature.animation_data.action
+    names = ", ".join(f"'{name}'" for name in others)
+    return [f"action '{action.name}' also animates {names}, which changed too (Make Single User to keep it apart)"]
 
 
 class MOTIONMAE_OT_fill_gaps(_MotionMAEOperator, bpy.types.Operator):
