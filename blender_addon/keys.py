@@ -134,14 +134,17 @@ class Channels:
     def values(self, frames: np.ndarray) -> np.ndarray:
         """The keys' values (len(frames), components) at integer frames, without F-curve modifiers;
         unanimated components hold the pose bone's current value, as Blender poses them."""
-        current = getattr(self.pose_bone, self.property_name)
         result = np.empty((len(frames), len(self.fcurves)))
-        for component, fcurve in enumerate(self.fcurves):
-            if fcurve is None or not len(fcurve.keyframe_points):
-                result[:, component] = current[component]
-            else:
-                result[:, component] = _evaluate_keys(fcurve, frames)
+        for component in range(len(self.fcurves)):
+            result[:, component] = self.component_values(component, frames)
         return result
+
+    def component_values(self, component: int, frames: np.ndarray):
+        """One column of :meth:`values`: a list per frame, or one number for an unanimated component."""
+        fcurve = self.fcurves[component]
+        if fcurve is None or not len(fcurve.keyframe_points):
+            return getattr(self.pose_bone, self.property_name)[component]
+        return _evaluate_keys(fcurve, frames)
 
     def describe(self, component: int) -> str:
         return f"{self.pose_bone.name} {self.property_name}[{component}]"
@@ -241,15 +244,16 @@ def insert_keys(
     if locked and channels.components_belong_together:
         return
     key_frames = np.asarray(key_frames, dtype=np.int64)
-    key_values = channels.values(key_frames)
     for component, fcurve in enumerate(channels.fcurves):
         if component in locked:
             continue
+        unkeyed = key_frames[~np.isin(key_frames, _rounded_key_frames(fcurve))]
+        old_values = np.broadcast_to(channels.component_values(component, unkeyed), unkeyed.shape)
         if fcurve is None:
             fcurve = new_fcurve(channels.collection, channels.data_path, component, channels.pose_bone.name)
             channels.fcurves[component] = fcurve
         _append_points(fcurve, frames, values[:, component], style)
-        _hold_values(fcurve, key_frames, key_values[:, component], style)
+        _hold_values(fcurve, unkeyed, old_values, style)
 
 
 def is_locked(fcurve) -> bool:
@@ -266,14 +270,18 @@ def _log_locked(channels: Channels, locked: list[int]) -> None:
         log.unlocked_with_locked += len(channels.fcurves) - len(locked)
 
 
+def _rounded_key_frames(fcurve) -> np.ndarray:
+    return np.zeros(0) if fcurve is None else np.round(_key_frames(fcurve, selected_only=False))
+
+
 def _hold_values(fcurve, frames: np.ndarray, values: np.ndarray, style: KeyStyle) -> None:
     """Keys ``fcurve`` with ``values`` on those of ``frames`` where it has no key and no longer evaluates to them.
 
     A key moves the curve only between its neighbouring keys (and, through automatic handles, one key
     further), so this usually ends after one round; each round keys at least one more frame.
     """
-    while True:
-        unkeyed = ~np.isin(frames, np.round(_key_frames(fcurve, selected_only=False)))
+    while len(frames):
+        unkeyed = ~np.isin(frames, _rounded_key_frames(fcurve))
         moved = np.zeros(len(frames), dtype=bool)
         moved[unkeyed] = np.array(_evaluate_keys(fcurve, frames[unkeyed])) != values[unkeyed]
         if not moved.any():
