@@ -473,23 +473,16 @@ def write_long_take(bandai_dir, path, num_frames):
 
 
 @pytest.mark.real_data
-def test_fill_speed_on_a_thousand_frame_action(addon, empty_blend, bandai_dir, tmp_path):
-    """SPEED (BENCHMARK.md section 4): every gap of a 1,000-frame action, keys on every 10th frame, with the
-    default method (the shipped model)."""
-    import time
-
-    from blender_addon import fill
-
+def test_fill_every_gap_of_a_thousand_frame_action(addon, empty_blend, bandai_dir, tmp_path):
+    """Every gap of a 1,000-frame action, keys on every 10th frame, with the default method (the shipped
+    model): a key on every frame afterwards. How long it takes is the SPEED benchmark's to say
+    (`motionmae bench-speed`), not a test's."""
     take = tmp_path / "take.bvh"
     write_long_take(bandai_dir, take, 1000)
     armature = import_clip(empty_blend, take)
     block(armature, [*range(1, 1001, 10), 1000])
-    start = time.perf_counter()
     assert run_operator(empty_blend, "fill_gaps", method="MODEL") == {"FINISHED"}
-    seconds = time.perf_counter() - start
-    print(f"filled every gap of a 1,000-frame action with {fill.method_name('')} in {seconds:.3f} s")
     assert len(fcurves_of(armature).find(quaternion_path("Hips"), index=0).keyframe_points) == 1000
-    assert seconds < 10.0
 
 
 def test_partly_keyed_rotation_gets_keys_on_every_channel(addon, empty_blend):
