@@ -150,13 +150,12 @@ def model_correction(
     model_frames = int(np.floor((num_frames - 1) / scale + 1e-9)) + 1
     nearest = np.clip(np.rint(np.arange(num_frames) / scale).astype(np.int64), 0, model_frames - 1)
     distance = np.abs(np.arange(num_frames) / scale - nearest)
-    # per model frame and joint, the take's key closest to it in time (-1 where none)
+    # per model frame and joint, the take's key closest to it in time (-1 where none): of the keys that
+    # round to a model frame, the nearest is written last, so it is the one that stays
     source = np.full((model_frames, known.shape[1]), -1)
-    best = np.full((model_frames, known.shape[1]), np.inf)
-    for frame, joint in zip(*np.nonzero(known), strict=True):
-        if distance[frame] < best[nearest[frame], joint]:
-            best[nearest[frame], joint] = distance[frame]
-            source[nearest[frame], joint] = frame
+    frames, joints = np.nonzero(known)
+    farthest_first = np.argsort(-distance[frames], kind="stable")
+    source[nearest[frames[farthest_first]], joints[farthest_first]] = frames[farthest_first]
     model_known = source >= 0
     model_times = np.arange(model_frames) * scale
     resampled_roots, resampled_quaternions = _resample(root_positions, local_quaternions, model_times)

@@ -47,6 +47,14 @@ def bandai_dir(data_cache) -> Path:
 
 
 @pytest.fixture(scope="session")
+def bandai1_dir(data_cache) -> Path:
+    path = data_cache / "bandai-namco" / "Bandai-Namco-Research-Motiondataset-1" / "data"
+    if not path.is_dir():
+        pytest.skip(f"Bandai-Namco-1 data absent at {path}")
+    return path
+
+
+@pytest.fixture(scope="session")
 def h36m_dir(data_cache) -> Path:
     path = data_cache / "h3.6m" / "dataset"
     if not path.is_dir():

@@ -261,3 +261,28 @@ def test_pack_command_writes_a_pack_and_refuses_an_empty_folder(tmp_path, monkey
         "walk2_subject5.bvh",
         "walk3_subject5.bvh",
     )
+
+
+@pytest.mark.parametrize(
+    ("name", "split"),
+    [
+        ("dataset-1_byebye_happy_001.bvh", "test"),
+        ("dataset-1_kick_normal_001.bvh", "test"),
+        ("dataset-1_walk-left_old_001.bvh", "test"),
+        ("dataset-1_walk-right_old_001.bvh", "train"),
+        ("dataset-1_bow_normal_001.bvh", "train"),
+    ],
+)
+def test_bandai_namco_1_holds_whole_contents_out_for_its_test_split(name, split):
+    assert windows.detect_dataset([name]) == "bandai1"
+    assert windows.split_of(name, "bandai1") == split
+
+
+@pytest.mark.real_data
+def test_bandai_namco_1_reads_although_its_headers_differ_in_static_offsets(bandai1_dir, tmp_path):
+    """Its files differ in the Hips offset, in End Sites and by 0.4 mm in one bone: one skeleton."""
+    test = windows.load_windows(bandai1_dir, "test", 65, 40, cache_dir=tmp_path, progress=False)
+    assert {windows._FILE_PATTERNS["bandai1"].match(name)["content"] for name in test.files} == set(
+        windows.BANDAI_1_TEST_CONTENTS
+    )
+    assert len(test) > 50 and test.skeleton.num_joints == 21
