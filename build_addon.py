@@ -35,7 +35,7 @@ CORE_MODULES = (
 )
 CORE_PACKAGES = ("runtime", "weights")
 # bpy code of the benchmarks, not of the add-on
-NOT_SHIPPED = ("bezier_baseline.py",)
+NOT_SHIPPED = ("bezier_baseline.py", "rig_benchmark.py")
 
 
 def _shipped(path: Path) -> bool:

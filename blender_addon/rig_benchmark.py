@@ -490,7 +490,7 @@ def table_cells(row: Row, notes: dict) -> dict:
     return {
         "clip": row.clip.label,
         "k": str(row.k),
-        "fps": f"{row.fps:g}",
+        "fps": f"{row.fps:.4g}",
         "err_bezier": _error_cell(row, "bezier", notes),
         "err_linear": _error_cell(row, "linear", notes),
         "err_model": _error_cell(row, "model", notes),
@@ -514,7 +514,8 @@ def format_table(rows: list[Row]) -> str:
         lines.append("  ".join(cell[key].ljust(widths[key]) if key == "clip" else cell[key].rjust(widths[key])
                                for key, _ in COLUMNS))  # fmt: skip
     for message, number in notes.items():
-        lines.append(f"[{number}] {message}")
+        # the add-on's advice on fixing a bone map is the same for every rig: the JSON keeps it
+        lines.append(f"[{number}] {message.split(': pick their bones')[0]}")
     return "\n".join(lines)
 
 
@@ -539,10 +540,11 @@ def summary(rows: list[Row], ks) -> dict:
 def format_summary(result: dict) -> str:
     lines = []
     for k, entry in result.items():
+        better = entry["model_at_most_bezier"]
         lines.append(
             f"k={k}: median model/bezier {_number(entry['median_model_over_bezier'], 3)} over {entry['model_rows']} "
             f"of {entry['rows']} rows (interpolation/bezier {_number(entry['median_interpolation_over_bezier'], 3)}); "
-            f"model <= bezier on {len(entry['model_at_most_bezier'])}: {', '.join(entry['model_at_most_bezier'])}"
+            f"model <= bezier on {len(better)}: {', '.join(better) or 'none'}"
         )
     return "\n".join(lines)
 

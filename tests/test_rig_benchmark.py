@@ -1,0 +1,87 @@
+"""The rig benchmark (blender_addon/rig_benchmark.py) on one small third-party clip, keys every 10th frame:
+the rows, their numbers and the printed table."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import build_addon
+
+CLIP = "mixamo/mixamo_bvhpython_test_freebvh.bvh"  # Mixamo BVH, 55 bones, 69 frames at 30 fps
+FRAMES = 61
+
+
+def test_the_benchmark_is_not_shipped():
+    assert "rig_benchmark.py" not in build_addon.extension_files()
+
+
+@pytest.fixture(scope="module")
+def rows(bpy_module, data_cache):
+    import blender_addon
+    from blender_addon import fill, rig_benchmark
+
+    path = data_cache / "rigs-dev" / CLIP
+    if not path.is_file():
+        pytest.skip(f"{path} is missing")
+    blender_addon.register()
+    try:
+        model = fill.resolve_method("")
+        if isinstance(model, str):
+            pytest.skip("this checkout ships no weights (motionmae_core/weights/*.npz)")
+        clip = rig_benchmark.Clip(path.stem, path)
+        rows, skipped = rig_benchmark.run_clip(clip, [10], ("model", "interpolation"), model, FRAMES)
+    finally:
+        blender_addon.unregister()
+    assert skipped is None
+    return rows
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+def test_one_row_with_finite_metrics_for_every_method(rows):
+    from blender_addon import rig_benchmark
+
+    (row,) = rows
+    assert row.k == 10 and len(row.frames) == FRAMES and row.fps == pytest.approx(30.0, abs=1e-3)
+    assert row.rig.bone_set == "mapped" and len(row.rig.bones) == 21  # the model's joints, found by name
+    assert row.rig.bones[row.rig.hips] == "mixamorig:Hips"
+    assert row.rig.hip_height > 0
+    assert set(row.results) == set(rig_benchmark.METHODS)
+    for method, result in row.results.items():
+        assert "refused" not in result, result
+        assert all(math.isfinite(value) for value in result.values()), method
+    assert all(math.isfinite(value) for value in row.ground_truth.values())
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+def test_every_method_keeps_the_keys_and_bezier_misses_the_frames_between(rows):
+    (row,) = rows
+    np.testing.assert_array_equal(row.frames[row.keyed] - row.frames[0], np.arange(0, FRAMES, 10))
+    for method, errors in row.frame_errors.items():
+        np.testing.assert_array_equal(errors[row.keyed], 0.0, err_msg=method)
+    assert np.all(row.frame_errors["bezier"][~row.keyed] > 0.0)
+    assert row.results["bezier"]["error"] == pytest.approx(row.frame_errors["bezier"][~row.keyed].mean())
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+def test_table_summary_and_json(rows):
+    from blender_addon import rig_benchmark
+
+    header, rule, line = rig_benchmark.format_table(rows).splitlines()
+    titles = [title for _, title in rig_benchmark.COLUMNS]
+    assert [title.strip() for title in header.split("  ") if title.strip()] == titles
+    assert set(rule) == {"-", " "}
+    cells = line.split()
+    assert cells[:2] == [rows[0].clip.label, "10"]
+    assert all(cell != "-" for cell in cells[3:10])  # every error and ratio has a number
+
+    result = json.loads(json.dumps(rig_benchmark.benchmark_json(rows, [10], {}, {"k": [10]})))
+    (entry,) = result["rows"]
+    assert entry["k"] == 10 and entry["frames"] == FRAMES and entry["key_frames"] == 7
+    assert entry["ratios"]["model/bezier"] == pytest.approx(entry["model"]["error"] / entry["bezier"]["error"])
+    assert result["summary"]["10"]["median_model_over_bezier"] == pytest.approx(entry["ratios"]["model/bezier"])
+    assert "k=10: median model/bezier" in rig_benchmark.format_summary(result["summary"])
