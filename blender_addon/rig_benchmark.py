@@ -56,10 +56,7 @@ BANDAI_2 = Path("bandai-namco") / "Bandai-Namco-Research-Motiondataset-2" / "dat
 BANDAI_CLIPS = ("dataset-2_walk_normal_005", "dataset-2_wave-both-hands_normal_005", "dataset-2_run_normal_005")
 BANDAI_VARIANTS = ("imported", "fbx_like", "fps60", "in_place", "mixamo_names")
 # a glTF file holds many clips: the ones benchmarked
-GLTF_ACTIONS = {
-    "quaternius_cyberpunk_Character.glb": ("CharacterArmature|Walk",),
-    "quaternius_KnightCharacter.glb": ("HumanArmature|Walking",),
-}
+GLTF_ACTIONS = {"quaternius_cyberpunk_Character.glb": ("Walk",), "quaternius_KnightCharacter.glb": ("Walking",)}
 GLTF_FPS = 24  # glTF keys are in seconds; Quaternius clips are sampled at 24 Hz
 METHODS = ("bezier", "linear", "model", "interpolation")
 FILL_METHODS = {"model": ("model",), "interpolation": ("interpolation",), "both": ("model", "interpolation")}
@@ -137,7 +134,7 @@ def discover_clips(data: Path) -> list[Clip]:
         if path.suffix.lower() not in (".bvh", ".fbx", ".glb", ".gltf"):
             continue
         for action in GLTF_ACTIONS.get(path.name, ("",)):
-            name = path.stem + (f"|{action.rpartition('|')[2]}" if action else "")
+            name = path.stem + (f"|{action}" if action else "")
             clips.append(Clip(name, path, action=action))
     for stem in BANDAI_CLIPS:
         path = data / BANDAI_2 / f"{stem}.bvh"
@@ -188,11 +185,20 @@ def import_clip(clip: Clip):
         return None
     armature = max(armatures, key=lambda obj: len(obj.data.bones))
     if clip.action:
-        action = bpy.data.actions[clip.action]
+        action = _gltf_action(clip.action, armature)
         armature.animation_data_create().action = action
-        if armature.animation_data.action_slot is None and action.slots:
-            armature.animation_data.action_slot = action.slots[0]
+        animation = armature.animation_data
+        if getattr(animation, "action_slot", False) is None and action.slots:  # Blender 4.4 and later
+            animation.action_slot = action.slots[0]
     return armature
+
+
+def _gltf_action(name: str, armature):
+    """The glTF clip's action: Blender 5.0 names it "<armature>|<clip>", 4.2 "<armature>|<clip>_<armature>"."""
+    for action in bpy.data.actions:
+        if action.name.rpartition("|")[2].removesuffix(f"_{armature.name}") == name:
+            return action
+    raise KeyError(f"no glTF clip {name!r}: the actions are {', '.join(a.name for a in bpy.data.actions)}")
 
 
 def key_span(fcurves, limit_frames: int) -> tuple[int, int] | None:
