@@ -205,10 +205,10 @@ def _resample(root_positions: np.ndarray, local_quaternions: np.ndarray, frames:
 # the model's rate.
 SHORTEST_CORRECTED_GAP = 3
 # A held-out key tells about the model's fill only where leaving it out opens a real gap, in frames of the
-# model's rate; and the weights trust the model as if this many frames of held-out keys had agreed with it
-# (it is far better than the first guess on its own data, and a few held-out frames say little).
+# model's rate; and the weights lean towards the model as if this many frames of held-out keys had agreed with
+# it (it is far better than the first guess on its own data, and a few held-out frames say little).
 SHORTEST_HELD_OUT_GAP = 3
-PRIOR_HELD_OUT_FRAMES = 2.0
+PRIOR_HELD_OUT_FRAMES = 3.0
 
 
 def held_out_keys(known: np.ndarray, longest_gap: float) -> np.ndarray:
@@ -225,7 +225,7 @@ def held_out_weights(model: MotionModel, motion: Motion, known: np.ndarray, scal
     """How much of the model's correction to keep, (root position, pose) each in [0, 1]: refill the take
     with every other key left out, and take the share of the correction at those keys that brings the
     guess closest to them (least squares over the root's positions, and over every joint's position
-    relative to the root), shrunk towards 1 by :data:`PRIOR_HELD_OUT_FRAMES`."""
+    relative to the root), drawn towards 1 by :data:`PRIOR_HELD_OUT_FRAMES`."""
     held_out = held_out_keys(known, (model.window_length - 2) * scale)
     gaps = _gap_lengths(~known | held_out[:, None])
     held_out &= gaps >= SHORTEST_HELD_OUT_GAP * scale
@@ -248,12 +248,13 @@ def held_out_weights(model: MotionModel, motion: Motion, known: np.ndarray, scal
 
 
 def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: int) -> float:
-    """argmin over w in [0, 1] of |error - w correction|^2, with PRIOR_HELD_OUT_FRAMES frames' worth of
-    agreement (w = 1) added."""
+    """argmin over w in [0, 1] of |error - w correction|^2 + prior (w - 1)^2, the prior weighing as much as
+    PRIOR_HELD_OUT_FRAMES frames of the first guess's own error: a correction far larger than that error
+    and not along it is left out, however few the held-out frames."""
     power = float((correction * correction).sum())
     if power < 1e-12:
         return 1.0
-    prior = PRIOR_HELD_OUT_FRAMES / num_frames * power
+    prior = PRIOR_HELD_OUT_FRAMES / num_frames * float((error * error).sum())
     return float(np.clip((float((error * correction).sum()) + prior) / (power + prior), 0.0, 1.0))
 
 

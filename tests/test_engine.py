@@ -229,15 +229,14 @@ def test_a_gap_fits_wherever_it_lies():
 
 
 def test_a_correction_that_misses_the_held_out_keys_is_mostly_left_out():
-    """Every other key left out and refilled: the model's root step misses them all, so it keeps only
-    the prior's share of it (2 of 2 + 8 held-out frames)."""
+    """Every other key left out and refilled: the model's root step misses them all by far more than the
+    first guess does, so next to nothing of it is kept; its turns (none) keep their weight."""
     motion = make_motion(num_frames=170)
     known = every_kth_frame(170, 4, 10)  # 18 keyed frames: keys 10, 30, ..., 150 are held out
     model = ShiftingModel(motion.skeleton)
     assert engine.held_out_keys(known, 63).sum() == 8
     root_weight, pose_weight = engine.held_out_weights(model, motion, known, 1.0)
-    # the first guess itself misses the curved root path a little, which the lift does not help
-    assert root_weight == pytest.approx(2.0 / 10.0, abs=0.01) and pose_weight == 1.0
+    assert root_weight < 0.01 and pose_weight == 1.0
     filled = engine.fill_motion(motion, known, model)
     guess_root, _ = baselines.first_guess(motion.root_positions, motion.local_quaternions, known)
     lift = np.where(known[:, :1], 0.0, root_weight * model.step)
