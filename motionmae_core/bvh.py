@@ -29,6 +29,9 @@ POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 _CHANNEL_BY_LOWER_NAME = {name.lower(): name for name in POSITION_CHANNELS + ROTATION_CHANNELS}
 _EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
+# frame rates a take can have (Blender's scene frame rate is a whole number from 1 up)
+SLOWEST_FRAME_TIME = 1.0  # seconds: 1 frame per second
+FASTEST_FRAME_TIME = 1e-4  # seconds: 10,000 frames per second
 
 
 class BVHError(ValueError):
@@ -149,9 +152,12 @@ class _HierarchyTokens:
         line = self.line
         word = self.take(what)
         try:
-            return float(word)
+            value = float(word)
         except ValueError:
             raise self.error(f"{what} must be a number, found {word!r}", line) from None
+        if not np.isfinite(value):
+            raise self.error(f"{what} must be a finite number, found {word!r}", line)
+        return value
 
     def take_offset(self) -> np.ndarray:
         self.expect("OFFSET")
@@ -180,8 +186,8 @@ def _parse_channels(tokens: _HierarchyTokens, joint_name: str) -> tuple[str, ...
     return tuple(channels)
 
 
-def _parse_joint(tokens: _HierarchyTokens, joints: list[BVHJoint], parent: int, first_column: int, line: int) -> int:
-    """Parses one ROOT / JOINT block whose keyword is on ``line``, children included; returns the next free column."""
+def _open_joint(tokens: _HierarchyTokens, joints: list[BVHJoint], parent: int, first_column: int, line: int) -> int:
+    """Reads a ROOT / JOINT block's head (keyword on ``line``) up to its CHANNELS; returns the joint's index."""
     # the name is the rest of the keyword's line; names with spaces are joined the way Blender's importer does
     name = "_".join(tokens.take_rest_of_line(line))
     if not name:
@@ -189,26 +195,37 @@ def _parse_joint(tokens: _HierarchyTokens, joints: list[BVHJoint], parent: int, 
     tokens.expect("{")
     offset = tokens.take_offset()
     channels = _parse_channels(tokens, name)
-    joint = BVHJoint(name, parent, offset, channels, first_column, line)
-    index = len(joints)
-    joints.append(joint)
-    next_column = first_column + len(channels)
-    while True:
+    joints.append(BVHJoint(name, parent, offset, channels, first_column, line))
+    return len(joints) - 1
+
+
+def _parse_joint_tree(tokens: _HierarchyTokens, joints: list[BVHJoint], line: int) -> None:
+    """Parses the ROOT block whose keyword is on ``line``, every joint inside it included, in file order.
+
+    The open blocks are kept on a list rather than the Python stack: a chain of a thousand joints
+    (a rope, a tail) would otherwise end in a RecursionError instead of a skeleton.
+    """
+    open_joints = [_open_joint(tokens, joints, parent=-1, first_column=0, line=line)]
+    next_column = len(joints[0].channels)
+    while open_joints:
+        joint = joints[open_joints[-1]]
         line = tokens.line
         word = tokens.take("'}'")
         if word.upper() == "JOINT":
-            next_column = _parse_joint(tokens, joints, index, next_column, line)
+            child = _open_joint(tokens, joints, open_joints[-1], next_column, line)
+            next_column += len(joints[child].channels)
+            open_joints.append(child)
         elif word.upper() == "END":
             tokens.expect("Site")
             tokens.expect("{")
             if joint.end_site is not None:
-                raise tokens.error(f"joint {name!r} has a second End Site", line)
+                raise tokens.error(f"joint {joint.name!r} has a second End Site", line)
             joint.end_site = tokens.take_offset()
             tokens.expect("}")
         elif word == "}":
-            return next_column
+            open_joints.pop()
         else:
-            raise tokens.error(f"expected JOINT, End Site or '}}' in joint {name!r}, found {word!r}", line)
+            raise tokens.error(f"expected JOINT, End Site or '}}' in joint {joint.name!r}, found {word!r}", line)
 
 
 def _parse_hierarchy(path: str | Path, lines: list[str]) -> list[BVHJoint]:
@@ -219,7 +236,7 @@ def _parse_hierarchy(path: str | Path, lines: list[str]) -> list[BVHJoint]:
     line = tokens.line
     tokens.expect("ROOT")
     joints: list[BVHJoint] = []
-    _parse_joint(tokens, joints, parent=-1, first_column=0, line=line)
+    _parse_joint_tree(tokens, joints, line)
     if tokens.peek() is not None:
         raise tokens.error(f"expected MOTION after the root joint, found {tokens.peek()!r} (one ROOT per file)")
     return joints
@@ -260,8 +277,23 @@ def _frame_lines_error(path: str | Path, rows: list[str], first_line: int, num_f
     )
 
 
-def _parse_frames(path: str | Path, rows: list[str], first_line: int, num_frames: int, num_channels: int):
+def _non_finite_error(path: str | Path, rows: list[str], first_line: int, values: np.ndarray, joints) -> BVHError:
+    """Names the first value that is nan or inf (numpy reads both, and 1e999 as inf): line, frame, channel."""
+    frame, column = np.argwhere(~np.isfinite(values))[0]
+    frame_lines = [number for number, row in enumerate(rows, start=first_line) if row.split()]
+    joint = next(joint for joint in joints if joint.first_column + len(joint.channels) > column)
+    channel = joint.channels[column - joint.first_column]
+    word = rows[frame_lines[frame] - first_line].split()[column]
+    return BVHError(
+        path,
+        frame_lines[frame],
+        f"frame {frame}, channel {channel} of joint {joint.name!r}: {word!r} is not a finite number",
+    )
+
+
+def _parse_frames(path: str | Path, rows: list[str], first_line: int, num_frames: int, joints: list[BVHJoint]):
     """The MOTION lines -> (num_frames, num_channels) values, parsed by numpy in one go."""
+    num_channels = sum(len(joint.channels) for joint in joints)
     values = None
     try:
         if any(row.strip() for row in rows):
@@ -272,6 +304,8 @@ def _parse_frames(path: str | Path, rows: list[str], first_line: int, num_frames
         pass
     if values is None or values.shape != (num_frames, num_channels):
         raise _frame_lines_error(path, rows, first_line, num_frames, num_channels)
+    if not np.isfinite(values).all():
+        raise _non_finite_error(path, rows, first_line, values, joints)
     return values
 
 
@@ -287,16 +321,30 @@ def parse_bvh(path: str | Path) -> BVHFile:
     frames_word = _motion_header_value(path, lines, motion_index + 1, "Frames:")
     if not frames_word.isdigit():
         raise BVHError(path, motion_index + 2, f"frame count must be a whole number, found {frames_word!r}")
-    frame_time_word = _motion_header_value(path, lines, motion_index + 2, "Frame Time:")
-    try:
-        frame_time = float(frame_time_word)
-    except ValueError:
-        raise BVHError(path, motion_index + 3, f"frame time must be a number, found {frame_time_word!r}") from None
-
-    num_channels = sum(len(joint.channels) for joint in joints)
+    if int(frames_word) == 0:
+        raise BVHError(path, motion_index + 2, "'Frames: 0': the file holds no motion")
+    frame_time = _frame_time(path, lines, motion_index + 2)
     first_row = motion_index + 3
-    values = _parse_frames(path, lines[first_row:], first_row + 1, int(frames_word), num_channels)
+    values = _parse_frames(path, lines[first_row:], first_row + 1, int(frames_word), joints)
     return BVHFile(joints, frame_time, values)
+
+
+def _frame_time(path: str | Path, lines: list[str], index: int) -> float:
+    """Seconds per frame from the 'Frame Time:' line (lines[index]); refused outside the rates a take can have."""
+    word = _motion_header_value(path, lines, index, "Frame Time:")
+    try:
+        frame_time = float(word)
+    except ValueError:
+        raise BVHError(path, index + 1, f"frame time must be a number, found {word!r}") from None
+    # written as a negated range test so that nan fails it too
+    if not FASTEST_FRAME_TIME <= frame_time <= SLOWEST_FRAME_TIME:
+        raise BVHError(
+            path,
+            index + 1,
+            f"frame time {word} s is not a frame rate a take can have: it must lie between "
+            f"{FASTEST_FRAME_TIME:g} s and {SLOWEST_FRAME_TIME:g} s (10,000 to 1 frames per second)",
+        )
+    return frame_time
 
 
 def read_bvh(path: str | Path, fold_root: bool | None = None) -> Motion:
@@ -344,6 +392,18 @@ def _format_vector(values: np.ndarray) -> str:
     return " ".join(f"{value:.10g}" for value in values)
 
 
+def _check_finite(motion: Motion, values: np.ndarray) -> None:
+    """Refuses to write nan or inf: a reader would refuse the file, and Blender would import garbage."""
+    offsets = np.concatenate([motion.skeleton.offsets.ravel(), *map(np.ravel, motion.skeleton.end_sites.values())])
+    if not np.isfinite(offsets).all():
+        raise ValueError(f"{motion.name or 'motion'}: a joint offset is not a finite number; nothing written")
+    if not np.isfinite(values).all():
+        frame = int(np.argwhere(~np.isfinite(values))[0][0])
+        raise ValueError(f"{motion.name or 'motion'}: frame {frame} is not finite (nan or inf); nothing written")
+    if not FASTEST_FRAME_TIME <= motion.frame_time <= SLOWEST_FRAME_TIME:  # what read_bvh takes back
+        raise ValueError(f"{motion.name or 'motion'}: frame time {motion.frame_time} s cannot be written to BVH")
+
+
 def write_bvh(path: str | Path, motion: Motion, euler_order: str = "ZXY") -> None:
     """Writes ``motion`` as BVH: the root with position and rotation channels, every other joint rotations only.
 
@@ -361,10 +421,19 @@ def write_bvh(path: str | Path, motion: Motion, euler_order: str = "ZXY") -> Non
 
     lines = ["HIERARCHY"]
     order: list[int] = []  # joints as the file lists them, the column order of the MOTION lines
-
-    def write_joint(joint: int, depth: int) -> None:
-        order.append(joint)
+    # depth first through a list of pending steps rather than recursion, so that a chain of a
+    # thousand joints is written as readily as it is read; a step opens a joint or closes it
+    pending = [(0, 0, "open")]
+    while pending:
+        joint, depth, step = pending.pop()
         indent = "\t" * depth
+        if step == "close":
+            if joint in skeleton.end_sites:
+                end_site = _format_vector(skeleton.end_sites[joint])
+                lines += [f"{indent}\tEnd Site", f"{indent}\t{{", f"{indent}\t\tOFFSET {end_site}", f"{indent}\t}}"]
+            lines.append(f"{indent}}}")
+            continue
+        order.append(joint)
         if joint == 0:
             lines.append(f"ROOT {skeleton.names[joint]}")
             channels = f"CHANNELS 6 {' '.join(POSITION_CHANNELS)} {rotation_channels}"
@@ -373,14 +442,9 @@ def write_bvh(path: str | Path, motion: Motion, euler_order: str = "ZXY") -> Non
             channels = f"CHANNELS 3 {rotation_channels}"
         offset = _format_vector(skeleton.offsets[joint])
         lines.extend([f"{indent}{{", f"{indent}\tOFFSET {offset}", f"{indent}\t{channels}"])
-        for child in skeleton.children(joint):
-            write_joint(child, depth + 1)
-        if joint in skeleton.end_sites:
-            end_site = _format_vector(skeleton.end_sites[joint])
-            lines.extend([f"{indent}\tEnd Site", f"{indent}\t{{", f"{indent}\t\tOFFSET {end_site}", f"{indent}\t}}"])
-        lines.append(f"{indent}}}")
+        pending.append((joint, depth, "close"))
+        pending.extend((child, depth + 1, "open") for child in reversed(skeleton.children(joint)))
 
-    write_joint(0, 0)
     lines += ["MOTION", f"Frames: {motion.num_frames}", f"Frame Time: {motion.frame_time:.10g}"]
 
     euler = rotations.quaternion_to_euler_angles(motion.local_quaternions[:, order], euler_order)
@@ -388,6 +452,7 @@ def write_bvh(path: str | Path, motion: Motion, euler_order: str = "ZXY") -> Non
     # Euler curves (e.g. Blender's NATIVE import) spin through a full turn between two frames
     euler = np.degrees(np.unwrap(euler, axis=0))
     values = np.concatenate([motion.root_positions, euler.reshape(motion.num_frames, 3 * len(order))], axis=1)
+    _check_finite(motion, values)
     with open(path, "w", encoding="utf-8", newline="\n") as file:
         file.write("\n".join(lines) + "\n")
         np.savetxt(file, values, fmt="%.6f", delimiter=" ")

@@ -281,6 +281,22 @@ def broken_variants():
         ("extra frame", lambda ls: ls + [ls[-1]], first_frame + 3, "more frame lines than the 2"),
         ("bad frame count", replace(first_frame - 2, "Frames: two"), first_frame - 1, "whole number"),
         ("no MOTION", lambda ls: ls[: first_frame - 3], first_frame - 3, "without a MOTION block"),
+        ("no frames", replace(first_frame - 2, "Frames: 0"), first_frame - 1, "'Frames: 0': the file holds no motion"),
+        # a single non-finite value anywhere is refused when reading, naming its line, frame and channel
+        ("nan in the first frame", replace(first_frame, "90 10 0 nan 0 30  90 0 0  0 0 0 7 8 9  90 0 0"),
+         first_frame + 1, "frame 0, channel Yposition of joint 'Pelvis': 'nan' is not a finite number"),
+        ("inf in the last frame", replace(first_frame + 1, "30 11 45 21 60 31  10 20 30  15 25 35 7 8 9  inf -10 15"),
+         first_frame + 2, "frame 1, channel Zrotation of joint 'Foot': 'inf' is not a finite number"),
+        ("overflow to inf", replace(first_frame + 1, lines[first_frame + 1].replace("35", "-1e999")),
+         first_frame + 2, "channel Xrotation of joint 'Leg': '-1e999' is not a finite number"),
+        ("nan after a blank line", lambda ls: ls[:-1] + ["", ls[-1].replace("21", "NaN")], first_frame + 3,
+         "frame 1, channel Yposition of joint 'Pelvis': 'NaN'"),
+        ("nan OFFSET", replace(3, "\tOFFSET 1 nan 3"), 4, "OFFSET Y must be a finite number, found 'nan'"),
+        ("inf End Site", replace(lines.index("\t\t\tOFFSET 0 5 0"), "\t\t\tOFFSET 0 inf 0"),
+         lines.index("\t\t\tOFFSET 0 5 0") + 1, "OFFSET Y must be a finite number, found 'inf'"),
+        *[(f"frame time {value}", replace(first_frame - 1, f"Frame Time: {value}"), first_frame,
+           f"frame time {value} s is not a frame rate a take can have")
+          for value in ("inf", "nan", "1e-300", "0", "-0.04", "5")],
     ]  # fmt: skip
 
 
@@ -293,3 +309,40 @@ def test_broken_files_raise_naming_file_and_line(write_text, case, edit, line, w
     assert message.startswith(f"{path}, line {line}: "), message
     assert words in message
     assert error.value.line == line and isinstance(error.value, ValueError)
+
+
+def test_fast_and_slow_frame_rates_are_read(write_text):
+    lines = MIXED_BVH.splitlines()
+    frame_time_line = lines.index("Frame Time: 0.04")
+    for value in ("0.0001", "0.004166667", "1"):
+        lines[frame_time_line] = f"Frame Time: {value}"
+        assert read_bvh(write_text("\n".join(lines) + "\n")).frame_time == float(value)
+
+
+def chain_skeleton(num_joints: int) -> Skeleton:
+    """A rope: every joint the child of the one before it."""
+    offsets = np.tile([0.0, 1.0, 0.0], (num_joints, 1))
+    return Skeleton(
+        [f"Link{j}" for j in range(num_joints)], np.arange(num_joints) - 1, offsets, {num_joints - 1: offsets[0]}
+    )
+
+
+def test_a_chain_of_1100_joints_is_read_and_written_without_recursion(tmp_path):
+    skeleton = chain_skeleton(1100)
+    rng = np.random.default_rng(0)
+    quaternions = rotations.standardize_quaternion(rotations.normalize_quaternion(rng.normal(size=(2, 1100, 4))))
+    motion = Motion(skeleton, rng.normal(size=(2, 3)), quaternions, 1 / 30)
+    write_bvh(tmp_path / "rope.bvh", motion)
+    again = read_bvh(tmp_path / "rope.bvh", fold_root=False)
+    assert again.skeleton.names == skeleton.names
+    np.testing.assert_array_equal(again.skeleton.parents, skeleton.parents)
+    assert_same_rotations(again.local_quaternions, quaternions, atol=1e-6)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_write_refuses_non_finite_motion_and_writes_nothing(write_text, tmp_path, bad):
+    motion = read_bvh(write_text(MIXED_BVH))
+    motion.root_positions[1, 2] = bad
+    with pytest.raises(ValueError, match="frame 1 is not finite"):
+        write_bvh(tmp_path / "out.bvh", motion)
+    assert not (tmp_path / "out.bvh").exists()
