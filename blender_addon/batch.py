@@ -10,22 +10,52 @@ the add-on on the path), with the shipped model unless ``--model`` names
 another file or ``--interpolation`` asks for interpolation between keys,
 which works on any rig. A BVH file is imported with Blender's own importer.
 The result is saved as a .blend through a temporary file in the target
-folder that is then renamed into place, so an interrupted run never leaves a
-broken file, and the input is never overwritten unless ``--in-place``.
+folder that is read back and only then renamed into place, so a failed save
+(a full disk) or an interrupted run (SIGTERM) never leaves a broken file or
+a temporary one, and the input is never overwritten unless ``--in-place``.
+Everything is checked before the work starts; a refusal is one line on
+stderr and exit status 1 (2 for a bad option, 128 + n for signal n).
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 import bpy
 import numpy as np
 
-from . import fill, keys, register, unregister
+from . import core, fill, keys, register, unregister
+
+bvh = importlib.import_module(f"{core.PACKAGE}.bvh")
+
+# how a .blend file starts: uncompressed, zstd-compressed (Blender 3.0 and later), gzip-compressed (older)
+BLEND_MAGICS = (b"BLENDER", b"\x28\xb5\x2f\xfd", b"\x1f\x8b")
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
+class Stopped(Exception):
+    """A SIGTERM or SIGHUP arrived while the command ran; the target file is as it was."""
+
+    def __init__(self, signal_number: int):
+        super().__init__(f"stopped by {signal.Signals(signal_number).name}; nothing was saved")
+        self.signal_number = signal_number
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not a positive number (1 or more)")
+    return value
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -45,29 +75,81 @@ def _parser() -> argparse.ArgumentParser:
             action="store_true",
             help="interpolate between keys instead of the model: works on any rig, no bone map needed",
         )
-        command.add_argument("--key-step", type=int, default=1, help="key every n-th frame only (default 1)")
+        command.add_argument("--key-step", type=_positive_int, default=1, help="key every n-th frame only (default 1)")
         command.add_argument("--selected-bones-only", action="store_true", help="write keys on selected bones only")
         command.add_argument(
-            "--keys-every", type=int, help="first delete every key except those on every n-th frame (for mocap input)"
+            "--keys-every",
+            type=_positive_int,
+            help="first delete every key except those on every n-th frame (for mocap input)",
         )
         if name == "fill":
             command.add_argument("--scope", choices=[scope.lower() for scope in fill.SCOPES], default="all")
         else:
-            command.add_argument("--frames", type=int, default=30, help="how many frames to predict (default 30)")
+            command.add_argument(
+                "--frames", type=_positive_int, default=30, help="how many frames to predict (default 30)"
+            )
     return parser
+
+
+def _check_input(path: Path) -> None:
+    """Refuses an input that is missing, unreadable, or not what its name says, before Blender reads it."""
+    if not path.exists():
+        raise fill.MotionMAEError(f"{path}: no such file")
+    if not path.is_file():
+        raise fill.MotionMAEError(f"{path}: a folder, not a file")
+    suffix = path.suffix.lower()
+    if suffix not in (".blend", ".bvh"):
+        raise fill.MotionMAEError(f"{path}: not a .blend or .bvh file")
+    try:
+        with open(path, "rb") as file:
+            head = file.read(7)
+    except OSError as error:
+        raise fill.MotionMAEError(f"{path}: cannot be read ({error.strerror or error})") from None
+    if suffix == ".blend" and not head.startswith(BLEND_MAGICS):
+        raise fill.MotionMAEError(f"{path}: not a .blend file (it does not start as one)")
+    if suffix == ".bvh":
+        try:  # the project's reader names the line at fault, where Blender's importer raises IndexError & co.
+            bvh.parse_bvh(path)
+        except ValueError as error:
+            raise fill.MotionMAEError(str(error)) from None
+
+
+def _check_output(path: Path) -> None:
+    """Refuses a target that could not be saved (a missing or read-only folder, a folder in the way, not .blend)."""
+    if path.suffix.lower() != ".blend":
+        raise fill.MotionMAEError(f"{path}: the result is a .blend file; give the output a .blend name")
+    if path.is_dir():
+        raise fill.MotionMAEError(f"{path}: a folder of that name is in the way")
+    folder = path.parent
+    if not folder.is_dir():
+        problem = "does not exist" if not folder.exists() else "is a file, not a folder"
+        raise fill.MotionMAEError(f"cannot save {path}: {folder} {problem}")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise fill.MotionMAEError(f"cannot save {path}: folder {folder} is not writable")
+
+
+def _blender_reason(error: Exception) -> str:
+    """The telling line of an operator's error: Blender wraps an importer's traceback in a RuntimeError."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip() and not line.startswith("Location:")]
+    reason = lines[-1] if lines else type(error).__name__
+    return reason.removeprefix("Error: ")
 
 
 def _load(path: Path) -> None:
     if path.suffix.lower() == ".blend":
-        bpy.ops.wm.open_mainfile(filepath=str(path))
-    elif path.suffix.lower() == ".bvh":
+        try:
+            bpy.ops.wm.open_mainfile(filepath=str(path))
+        except RuntimeError as error:  # e.g. a truncated file: "Missing DNA block"
+            raise fill.MotionMAEError(f"{path}: Blender cannot open it ({_blender_reason(error)})") from None
+    else:
         import addon_utils  # Blender's, importable once bpy is
 
         bpy.ops.wm.read_factory_settings(use_empty=True)
         addon_utils.enable("io_anim_bvh")
-        bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=True, update_scene_duration=True)
-    else:
-        raise fill.MotionMAEError(f"{path}: not a .blend or .bvh file")
+        try:
+            bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=True, update_scene_duration=True)
+        except (RuntimeError, ValueError, IndexError, UnicodeDecodeError) as error:
+            raise fill.MotionMAEError(f"{path}: Blender's BVH importer failed ({_blender_reason(error)})") from None
 
 
 def _armature(name: str | None):
@@ -114,12 +196,56 @@ def _addon_registered():
 
 
 def _save(path: Path) -> None:
+    """Saves the open file as ``path`` through a temporary file beside it, read back before it replaces ``path``."""
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        bpy.ops.wm.save_as_mainfile(filepath=str(temporary), copy=True)
-        os.replace(temporary, path)
+        with _stop_signals_raise():
+            try:
+                _save_mainfile(temporary)
+            except RuntimeError as error:  # e.g. no space left on the disk
+                raise fill.MotionMAEError(f"cannot save {path}: {_blender_reason(error)}") from None
+            _check_saved(temporary, path)
+            os.replace(temporary, path)
     finally:
         temporary.unlink(missing_ok=True)
+        Path(f"{temporary}@").unlink(missing_ok=True)  # Blender's own temporary file, should its save stop half-way
+
+
+def _save_mainfile(path: Path) -> None:
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+
+
+def _check_saved(temporary: Path, path: Path) -> None:
+    """Blender's save can leave a short file without an error (a full disk): read it back whole."""
+    failed = f"saving {path} failed (a full disk?); {path.name} is left as it was"
+    if not temporary.is_file() or temporary.stat().st_size == 0:
+        raise fill.MotionMAEError(f"{failed}: nothing was written")
+    with open(temporary, "rb") as file:
+        if not file.read(7).startswith(BLEND_MAGICS):
+            raise fill.MotionMAEError(f"{failed}: what was written is not a .blend file")
+    try:
+        with bpy.data.libraries.load(str(temporary)):  # reads the file to its end; links nothing
+            pass
+    except OSError as error:
+        raise fill.MotionMAEError(f"{failed}: {_blender_reason(error)}") from None
+
+
+@contextlib.contextmanager
+def _stop_signals_raise():
+    """Within it, SIGTERM and SIGHUP raise :class:`Stopped`, so that ``finally`` blocks remove temporary files."""
+    if threading.current_thread() is not threading.main_thread():  # only the main thread may set handlers
+        yield
+        return
+
+    def stop(signal_number, frame):
+        raise Stopped(signal_number)
+
+    previous = {number: signal.signal(number, stop) for number in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, signal.SIG_DFL if handler is None else handler)
 
 
 def run(args: argparse.Namespace) -> fill.FillReport:
@@ -128,8 +254,10 @@ def run(args: argparse.Namespace) -> fill.FillReport:
         raise fill.MotionMAEError(f"--in-place needs a .blend input, not {args.input}")
     if not args.in_place and target.resolve() == args.input.resolve():
         raise fill.MotionMAEError(f"{target} is the input file; pass --in-place to overwrite it")
-    if not args.input.is_file():
-        raise fill.MotionMAEError(f"{args.input}: no such file")
+    _check_input(args.input)
+    _check_output(target)
+    if args.model and not Path(args.model).is_file():  # the add-on's own message speaks of its preferences
+        raise fill.MotionMAEError(f"{args.model}: no such model file")
     method = fill.resolve_method(args.model, use_model=not args.interpolation)
     with _addon_registered():
         _load(args.input)
@@ -154,6 +282,9 @@ def main(argv: list[str] | None = None) -> int:
     except fill.MotionMAEError as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
+    except Stopped as stop:
+        print(f"error: {stop}", file=sys.stderr)
+        return 128 + stop.signal_number
     print(f"{report.message()}; saved {args.input if args.in_place else args.output}")
     return 0
 

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import shutil
 import tempfile
+import zipfile
 from pathlib import Path
 
 import click
@@ -47,6 +50,7 @@ def main():
 @click.option("--dataset", type=click.Choice(DATASETS), help="Naming scheme of the files; detected when not given.")
 def bench(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | None, protocol: str, dataset: str | None):
     """Score the baselines (and checkpoints) on the test split: BENCHMARK.md sections 1 and 2."""
+    _check_output_file(json_path, "--json")  # before the benchmark's minutes, not after them
     methods = _checkpoint_methods(checkpoints, benchmark.baseline_methods())
     if protocol == "keys":
         methods.update(_blender_methods())
@@ -61,7 +65,7 @@ def bench(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | None,
         raise click.ClickException(str(error)) from error
     click.echo(table)
     if json_path is not None:
-        json_path.write_text(json.dumps(result.scores, indent=2) + "\n")
+        _write_json(json_path, result.scores)
         click.echo(f"\nwrote {json_path}")
 
 
@@ -95,6 +99,7 @@ def bench(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | None,
 )
 def bench_h36m(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | None, subject: str):
     """Score zero velocity (and checkpoints) on H36M-PRED: BENCHMARK.md section 3."""
+    _check_output_file(json_path, "--json")
     methods = _checkpoint_methods(checkpoints, prediction.baseline_methods(), frame_time=1.0 / prediction.FRAME_RATE_HZ)
     try:
         result = prediction.run_h36m_benchmark(data_dir, methods, subject=subject)
@@ -102,8 +107,57 @@ def bench_h36m(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | 
         raise click.ClickException(str(error)) from error
     click.echo(prediction.format_h36m_table(result))
     if json_path is not None:
-        json_path.write_text(json.dumps(result.to_json(), indent=2) + "\n")
+        _write_json(json_path, result.to_json())
         click.echo(f"\nwrote {json_path}")
+
+
+def _check_output_file(path: Path | None, option: str) -> None:
+    """Refuses, before any work, a file the command could not write: its folder missing, a file or read-only."""
+    if path is None:
+        return
+    if path.is_dir():
+        raise click.BadParameter(f"{path} is a folder; give a file name", param_hint=option)
+    folder = path.parent
+    if not folder.is_dir():
+        problem = "does not exist" if not folder.exists() else "is a file, not a folder"
+        raise click.BadParameter(f"cannot write {path}: {folder} {problem}", param_hint=option)
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise click.BadParameter(f"cannot write {path}: folder {folder} is not writable", param_hint=option)
+
+
+@contextlib.contextmanager
+def _staged_file(path: Path):
+    """A path in a hidden folder beside ``path`` to write to, renamed onto ``path`` when the block succeeds;
+    on any error (or SIGTERM) ``path`` keeps what it held and the hidden folder goes."""
+    staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    try:
+        with fill_job.stop_signals_raise():
+            yield staging / path.name
+            os.replace(staging / path.name, path)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _write_json(path: Path, value) -> None:
+    try:
+        text = json.dumps(value, indent=2, allow_nan=False) + "\n"  # nan is not JSON
+    except ValueError as error:
+        raise click.ClickException(f"not writing {path}: the scores hold nan or inf ({error})") from error
+    try:
+        with _staged_file(path) as staged:
+            staged.write_text(text)
+            if staged.read_text() != text:
+                raise OSError(f"writing {path} failed (a full disk?)")
+    except fill_job.Terminated as stop:
+        _exit_stopped(stop)
+    except OSError as error:
+        raise click.ClickException(f"cannot write {path}: {error}") from error
+
+
+def _exit_stopped(stop: fill_job.Terminated):
+    """The exit of a process ended by a signal: 128 + its number, as a shell reports it."""
+    click.echo(f"Error: {stop}", err=True)
+    raise SystemExit(128 + stop.signal_number)
 
 
 def _checkpoint_methods(checkpoints, baselines: dict, frame_time: float = 1 / 30) -> dict:
@@ -139,6 +193,7 @@ def fill(take: Path | None, key_spec: str, model_path: Path | None, interpolatio
     With no TAKE, runs the built-in example: five keyed poses of a wave, filled by the model.
     """
     try:
+        fill_job.check_output_dir(output_dir)  # before the work, not after it
         model = "interpolation" if interpolation else engine.load_model(model_path or _shipped_model())
         if take is None:
             motion, known_frames = example.example_motion(*_neutral_pose(model))
@@ -149,6 +204,8 @@ def fill(take: Path | None, key_spec: str, model_path: Path | None, interpolatio
             truth = True
         label = "interpolation" if interpolation else "MotionMAE"
         result = fill_job.run_fill_job(motion, known_frames, model, output_dir, label=label, truth=truth)
+    except fill_job.Terminated as stop:
+        _exit_stopped(stop)
     except (OSError, ValueError) as error:  # bad files, key specs and fills all say what went wrong
         raise click.ClickException(str(error)) from error
     click.echo(f"filled {result.filled_frames} of {motion.num_frames} frames of {motion.name} with {result.method}")
@@ -192,11 +249,27 @@ def _blender_methods() -> dict:
 def pack(data_dir: Path, pack_path: Path, split: str, dataset: str | None):
     """Write one split of a BVH folder as a single compact file (a clip pack): `train ... --data
     PACK` reads it in place of the folder, e.g. on a training machine the BVH files are not on."""
+    _check_output_file(pack_path, "PACK")
     try:
-        written = windows.write_clip_pack(data_dir, pack_path, split, dataset)
-    except (FileNotFoundError, ValueError) as error:
+        with _staged_file(pack_path) as staged:
+            _check_pack(windows.write_clip_pack(data_dir, staged, split, dataset))
+        written = pack_path
+    except fill_job.Terminated as stop:
+        _exit_stopped(stop)
+    except (OSError, ValueError) as error:  # unreadable or bad BVH files, a full disk
         raise click.ClickException(str(error)) from error
     click.echo(f"wrote {written} ({written.stat().st_size / 1e6:.1f} MB, the {split} split of {data_dir})")
+
+
+def _check_pack(path: Path) -> None:
+    """The pack is a zip of arrays: read it back whole (checksums included) before it replaces anything."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            damaged = archive.testzip()
+    except zipfile.BadZipFile as error:
+        raise OSError(f"writing the pack failed (a full disk?): {error}") from None
+    if damaged is not None:
+        raise OSError(f"writing the pack failed (a full disk?): {damaged} is damaged")
 
 
 def load_checkpoint_or_exit(path: Path):

@@ -7,16 +7,20 @@ and a .blend when Blender's ``bpy`` module is installed.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import shutil
+import signal
 import tempfile
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import engine
-from .bvh import read_bvh, write_bvh
+from .bvh import parse_bvh, read_bvh, write_bvh
 from .plots import plot_fill
 from .skeleton import Motion
 
@@ -28,7 +32,7 @@ KEY_SPEC_HELP = (
 
 def known_frames_from_spec(spec: str, num_frames: int) -> np.ndarray:
     """(T,) bool from a key spec (see KEY_SPEC_HELP); frame numbers count from 0."""
-    spec = spec.strip().lower()
+    spec = re.sub(r"\s+", "", spec).lower()  # "0, 10, 272" as typed in a shell
     known = np.zeros(num_frames, dtype=bool)
     if match := re.fullmatch(r"every:(\d+)", spec):
         step = int(match[1])
@@ -65,28 +69,143 @@ class FillJobResult:
     method: str
 
 
+class Terminated(Exception):
+    """The process was told to stop (SIGTERM, SIGHUP) while it wrote; what it had half-written is gone."""
+
+    def __init__(self, signal_number: int):
+        super().__init__(f"stopped by {signal.Signals(signal_number).name}; nothing was written")
+        self.signal_number = signal_number
+
+
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
+def output_paths(motion: Motion, output_dir: Path) -> tuple[Path, Path, Path]:
+    """Where the job writes the filled BVH, the PNG and the .blend."""
+    stem = (motion.name or "take") + "_filled"
+    return tuple(output_dir / f"{stem}{suffix}" for suffix in (".bvh", ".png", ".blend"))
+
+
+def check_output_dir(output_dir: Path) -> None:
+    """Refuses, before any work, a folder the job could not write its files into (OSError, saying why)."""
+    existing = output_dir
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise NotADirectoryError(f"cannot write into {output_dir}: {existing} is a file, not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise PermissionError(f"cannot write into {output_dir}: {existing} is not writable")
+
+
 def run_fill_job(
     motion: Motion, known_frames: np.ndarray, model, output_dir: Path, label: str = "MotionMAE", truth: bool = True
 ) -> FillJobResult:
-    """Fills ``motion`` where ``known_frames`` is False, with ``model`` (a loaded model or a baseline name)."""
+    """Fills ``motion`` where ``known_frames`` is False, with ``model`` (a loaded model or a baseline name).
+
+    Every file is made and checked in a hidden folder inside ``output_dir`` first and only then
+    renamed into place: a failure, or a SIGTERM, at any point leaves the files of an earlier run
+    as they were and no half-written file or temporary folder behind.
+    """
     known = np.repeat(known_frames[:, None], motion.skeleton.num_joints, axis=1)
     filled = engine.fill_motion(motion, known, model)
     interpolated = engine.fill_motion(motion, known, "interpolation")
-    output_dir.mkdir(parents=True, exist_ok=True)
-    stem = (motion.name or "take") + "_filled"
-    bvh_path = output_dir / f"{stem}.bvh"
-    _write_through_temporary(bvh_path, lambda path: write_bvh(path, filled))
+    _check_finite(filled, label)
+    targets = output_paths(motion, output_dir)
+    for target in targets:
+        if target.is_dir():
+            raise IsADirectoryError(f"cannot write {target}: a folder of that name is in the way")
     fills = {label: filled, "interpolation": interpolated}
     if truth:
         fills["ground truth"] = motion
-    png_path = plot_fill(
-        output_dir / f"{stem}.png",
-        fills,
-        known,
-        joint=_busiest_hand(motion, known_frames),
-        title=f"{motion.name}: {label} fill",
-    )
-    return FillJobResult(bvh_path, png_path, _write_blend(bvh_path), int((~known_frames).sum()), label)
+    with _staging_folder(output_dir) as staging:
+        bvh_path, png_path, blend_path = (staging / target.name for target in targets)
+        write_bvh(bvh_path, filled)
+        _check_written_bvh(bvh_path, filled.num_frames)
+        plot_fill(
+            png_path, fills, known, joint=_busiest_hand(motion, known_frames), title=f"{motion.name}: {label} fill"
+        )
+        _check_written_png(png_path)
+        written = [bvh_path, png_path]
+        if _write_blend(bvh_path, blend_path):
+            written.append(blend_path)
+        for path in written:  # everything is made and checked: only renames are left
+            os.replace(path, output_dir / path.name)
+    blend = targets[2] if len(written) == 3 else None
+    return FillJobResult(targets[0], targets[1], blend, int((~known_frames).sum()), label)
+
+
+def _check_finite(motion: Motion, label: str) -> None:
+    bad = ~np.isfinite(motion.root_positions).all(-1) | ~np.isfinite(motion.local_quaternions).all((-2, -1))
+    if bad.any():
+        frame = int(np.flatnonzero(bad)[0])
+        raise engine.FillError(f"{label} gave a pose that is not finite (nan or inf) at frame {frame}; nothing written")
+
+
+@contextlib.contextmanager
+def _staging_folder(output_dir: Path):
+    """A hidden folder inside ``output_dir`` (made if need be) that is removed, whatever happens, on leaving;
+    folders made for it are removed too if the job fails. SIGTERM and SIGHUP raise :class:`Terminated` inside."""
+    created = _make_folders(output_dir)
+    succeeded = False
+    try:
+        with stop_signals_raise():
+            staging = Path(tempfile.mkdtemp(prefix=".motionmae-fill-", dir=output_dir))
+            try:
+                yield staging
+                succeeded = True
+            finally:
+                shutil.rmtree(staging, ignore_errors=True)
+    finally:
+        if not succeeded:
+            for folder in reversed(created):
+                with contextlib.suppress(OSError):  # only while empty: never anything of the user's
+                    folder.rmdir()
+
+
+def _make_folders(folder: Path) -> list[Path]:
+    """Makes ``folder`` and its missing parents; returns those it made, outermost first."""
+    missing = []
+    while not folder.exists() and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    missing.reverse()
+    for path in missing:
+        path.mkdir(exist_ok=True)
+    return missing
+
+
+@contextlib.contextmanager
+def stop_signals_raise():
+    """Within it, SIGTERM and SIGHUP raise :class:`Terminated`, so that ``finally`` blocks clean up."""
+    if threading.current_thread() is not threading.main_thread():  # only the main thread may set handlers
+        yield
+        return
+
+    def stop(signal_number, frame):
+        raise Terminated(signal_number)
+
+    previous = {number: signal.signal(number, stop) for number in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, signal.SIG_DFL if handler is None else handler)
+
+
+def _check_written_bvh(path: Path, num_frames: int) -> None:
+    """Reads the file back: a short write (a full disk) or a damaged one is caught before it replaces anything."""
+    try:
+        written = parse_bvh(path)
+    except ValueError as error:
+        raise OSError(f"writing the filled BVH failed (a full disk?): {error}") from None
+    if written.num_frames != num_frames:
+        raise OSError(f"writing the filled BVH failed: {written.num_frames} of {num_frames} frames on disk")
+
+
+def _check_written_png(path: Path) -> None:
+    data = path.read_bytes() if path.is_file() else b""
+    if not data.startswith(b"\x89PNG\r\n\x1a\n") or b"IEND" not in data[-12:]:
+        raise OSError(f"writing the PNG failed (a full disk?): {path.name} is incomplete")
 
 
 def _busiest_hand(motion: Motion, known_frames: np.ndarray) -> str:
@@ -98,34 +217,57 @@ def _busiest_hand(motion: Motion, known_frames: np.ndarray) -> str:
     return motion.skeleton.names[hands[int(np.argmax(np.ptp(heights, axis=0)))]]
 
 
-def _write_through_temporary(path: Path, write) -> None:
-    """An interrupted write leaves the old file (or none), never half a file."""
-    temporary = path.with_name(f".{path.name}.partial")
-    try:
-        write(temporary)
-        temporary.replace(path)
-    finally:
-        temporary.unlink(missing_ok=True)
-
-
-def _write_blend(bvh_path: Path) -> Path | None:
-    """The filled take as an armature in a .blend, through Blender's own BVH importer."""
+def _write_blend(bvh_path: Path, blend_path: Path) -> bool:
+    """The filled take as an armature in a .blend, through Blender's own BVH importer; False without bpy."""
     # a throwaway Blender configuration: the job must not touch the user's
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="motionmae-blender-"))
     try:
         import bpy
     except ImportError:
-        return None
+        return False
     import addon_utils  # Blender's own, importable once bpy is
 
-    blend_path = bvh_path.with_suffix(".blend")
     bpy.ops.wm.read_factory_settings(use_empty=True)
     addon_utils.enable("io_anim_bvh")
-    bpy.ops.import_anim.bvh(filepath=str(bvh_path), update_scene_fps=True, update_scene_duration=True)
-    _write_through_temporary(
-        blend_path, lambda path: bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True, check_existing=False)
-    )
-    return blend_path
+    try:
+        bpy.ops.import_anim.bvh(filepath=str(bvh_path), update_scene_fps=True, update_scene_duration=True)
+    except RuntimeError as error:  # Blender reports an operator's failure so
+        raise OSError(f"Blender's BVH importer failed on the filled take: {error}") from None
+    try:
+        _save_blend(blend_path)
+    except RuntimeError as error:  # e.g. no space left on the disk
+        raise OSError(f"saving {blend_path.name} failed: {error}") from None
+    _check_written_blend(bpy, blend_path)
+    return True
+
+
+def _save_blend(path: Path) -> None:
+    import bpy
+
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True, check_existing=False)
+
+
+# an uncompressed .blend starts with BLENDER, a compressed one (the default since Blender 5.0) with zstd's magic
+BLEND_MAGICS = (b"BLENDER", b"\x28\xb5\x2f\xfd")
+
+
+def _check_written_blend(bpy, path: Path) -> None:
+    """Blender's save can leave a short file (a full disk) without an error: read it back to be sure."""
+    if _first_bytes(path, 7) not in BLEND_MAGICS and _first_bytes(path, 4) not in BLEND_MAGICS:
+        raise OSError(f"saving {path.name} failed (a full disk?): the file is empty or not a .blend")
+    try:
+        with bpy.data.libraries.load(str(path)):  # reads the whole file; links nothing
+            pass
+    except OSError as error:
+        raise OSError(f"saving {path.name} failed (a full disk?): Blender cannot read it back ({error})") from None
+
+
+def _first_bytes(path: Path, count: int) -> bytes:
+    try:
+        with open(path, "rb") as file:
+            return file.read(count)
+    except FileNotFoundError:
+        return b""
 
 
 def load_take(path: Path) -> Motion:
