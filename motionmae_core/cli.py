@@ -5,7 +5,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import shutil
 import tempfile
 import zipfile
 from pathlib import Path
@@ -112,30 +111,24 @@ def bench_h36m(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | 
 
 
 def _check_output_file(path: Path | None, option: str) -> None:
-    """Refuses, before any work, a file the command could not write: its folder missing, a file or read-only."""
+    """Refuses, before any work, a file the command could not write: a folder in the way, or a parent
+    folder that is a file or read-only. Missing folders are made when the file is written."""
     if path is None:
         return
     if path.is_dir():
         raise click.BadParameter(f"{path} is a folder; give a file name", param_hint=option)
-    folder = path.parent
-    if not folder.is_dir():
-        problem = "does not exist" if not folder.exists() else "is a file, not a folder"
-        raise click.BadParameter(f"cannot write {path}: {folder} {problem}", param_hint=option)
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise click.BadParameter(f"cannot write {path}: folder {folder} is not writable", param_hint=option)
+    problem = fill_job.output_folder_problem(path.parent)
+    if problem is not None:
+        raise click.BadParameter(f"cannot write {path}: {problem}", param_hint=option)
 
 
 @contextlib.contextmanager
 def _staged_file(path: Path):
     """A path in a hidden folder beside ``path`` to write to, renamed onto ``path`` when the block succeeds;
     on any error (or SIGTERM) ``path`` keeps what it held and the hidden folder goes."""
-    staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-    try:
-        with fill_job.stop_signals_raise():
-            yield staging / path.name
-            os.replace(staging / path.name, path)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+    with fill_job.staging_folder(path.parent, prefix=f".{path.name}.") as staging:
+        yield staging / path.name
+        os.replace(staging / path.name, path)
 
 
 def _write_json(path: Path, value) -> None:

@@ -86,15 +86,23 @@ def output_paths(motion: Motion, output_dir: Path) -> tuple[Path, Path, Path]:
     return tuple(output_dir / f"{stem}{suffix}" for suffix in (".bvh", ".png", ".blend"))
 
 
-def check_output_dir(output_dir: Path) -> None:
-    """Refuses, before any work, a folder the job could not write its files into (OSError, saying why)."""
-    existing = output_dir
+def output_folder_problem(folder: Path) -> str | None:
+    """Why files could not be written into ``folder`` (missing folders are made), or None where they can."""
+    existing = folder
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent
     if not existing.is_dir():
-        raise NotADirectoryError(f"cannot write into {output_dir}: {existing} is a file, not a folder")
+        return f"{existing} is a file, not a folder"
     if not os.access(existing, os.W_OK | os.X_OK):
-        raise PermissionError(f"cannot write into {output_dir}: {existing} is not writable")
+        return f"{existing} is not writable"
+    return None
+
+
+def check_output_dir(output_dir: Path) -> None:
+    """Refuses, before any work, a folder the job could not write its files into."""
+    problem = output_folder_problem(output_dir)
+    if problem is not None:
+        raise PermissionError(f"cannot write into {output_dir}: {problem}")
 
 
 def run_fill_job(
@@ -117,7 +125,7 @@ def run_fill_job(
     fills = {label: filled, "interpolation": interpolated}
     if truth:
         fills["ground truth"] = motion
-    with _staging_folder(output_dir) as staging:
+    with staging_folder(output_dir) as staging:
         bvh_path, png_path, blend_path = (staging / target.name for target in targets)
         write_bvh(bvh_path, filled)
         _check_written_bvh(bvh_path, filled.num_frames)
@@ -142,14 +150,14 @@ def _check_finite(motion: Motion, label: str) -> None:
 
 
 @contextlib.contextmanager
-def _staging_folder(output_dir: Path):
+def staging_folder(output_dir: Path, prefix: str = ".motionmae-fill-"):
     """A hidden folder inside ``output_dir`` (made if need be) that is removed, whatever happens, on leaving;
     folders made for it are removed too if the job fails. SIGTERM and SIGHUP raise :class:`Terminated` inside."""
     created = _make_folders(output_dir)
     succeeded = False
     try:
         with stop_signals_raise():
-            staging = Path(tempfile.mkdtemp(prefix=".motionmae-fill-", dir=output_dir))
+            staging = Path(tempfile.mkdtemp(prefix=prefix, dir=output_dir))
             try:
                 yield staging
                 succeeded = True
