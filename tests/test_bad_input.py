@@ -323,6 +323,7 @@ def run_batch(batch, capsys, *arguments):
     return status, capsys.readouterr().err
 
 
+@pytest.mark.blender
 def test_batch_refuses_outputs_it_cannot_write_before_the_work(batch, batch_folder, capsys, monkeypatch):
     folder, take = batch_folder, batch_folder / "take.bvh"
     (folder / "a_folder.blend").mkdir()
@@ -343,6 +344,7 @@ def test_batch_refuses_outputs_it_cannot_write_before_the_work(batch, batch_fold
     assert snapshot(folder) == before
 
 
+@pytest.mark.blender
 @pytest.mark.parametrize(
     "option, value", [("--keys-every", "0"), ("--keys-every", "-2"), ("--key-step", "0"), ("--key-step", "-1")]
 )
@@ -356,6 +358,7 @@ def test_batch_refuses_steps_below_one(batch, batch_folder, capsys, option, valu
     assert snapshot(batch_folder) == before
 
 
+@pytest.mark.blender
 def test_batch_says_a_missing_model_file_is_missing(batch, batch_folder, capsys):
     before = snapshot(batch_folder)
     missing = batch_folder / "nope.npz"
@@ -378,6 +381,7 @@ def bad_inputs(good_blend: bytes):
     ]
 
 
+@pytest.mark.blender
 def test_batch_refuses_bad_inputs_with_a_message(batch, batch_folder, capsys, monkeypatch):
     folder = batch_folder
     status, _ = run_batch(batch, capsys, "fill", folder / "take.bvh", "-o", folder / "good.blend", "--keys-every", "5",
@@ -407,6 +411,7 @@ def _denied(path, *args):
     raise PermissionError(errno.EACCES, "Permission denied", str(path))
 
 
+@pytest.mark.blender
 def test_batch_keeps_the_old_file_when_the_save_is_short_or_fails(batch, batch_folder, capsys, monkeypatch):
     folder = batch_folder
     run = ["fill", folder / "take.bvh", "-o", folder / "result.blend", "--keys-every", "5", "--interpolation"]
@@ -431,6 +436,7 @@ def _raise(error):
     raise error
 
 
+@pytest.mark.blender
 def test_batch_sigterm_mid_save_removes_the_temporary_file(batch, batch_folder, capsys, monkeypatch):
     folder = batch_folder
 
