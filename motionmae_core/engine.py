@@ -15,6 +15,7 @@ object with ``window_length``, ``skeleton`` and
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
@@ -120,9 +121,16 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fall
     roots, quaternions = motion.root_positions, motion.local_quaternions
     guess_roots, guess_quaternions = baselines.first_guess(roots, quaternions, known, scale)
     root_step, turns = model_correction(model, roots, quaternions, known, scale)
-    root_weight, pose_weight = held_out_weights(model, motion, known, scale)
     corrected_roots = guess_roots + root_step
     corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
+    evidence = held_out_evidence(model, motion, known, scale)
+    unknown = ~known.all(axis=1)
+    root_weight, pose_weight = 1.0, 1.0
+    if evidence is not None and unknown.any():
+        pose_change = _pose_distance(motion.skeleton, guess_quaternions[unknown], corrected_quaternions[unknown])
+        root_change = np.linalg.norm(root_step[unknown], axis=-1).mean()
+        root_weight = evidence.root_weight(root_change)
+        pose_weight = evidence.pose_weight(pose_change)
     if fallback is None:
         base_roots, base_quaternions = guess_roots, guess_quaternions
     else:
@@ -205,8 +213,9 @@ def _resample(root_positions: np.ndarray, local_quaternions: np.ndarray, frames:
 # the model's rate.
 SHORTEST_CORRECTED_GAP = 3
 # A held-out key tells about the model's fill only where leaving it out opens a real gap, in frames of the
-# model's rate; and the weights lean towards the model as if this many frames of held-out keys had agreed with
-# it (it is far better than the first guess on its own data, and a few held-out frames say little).
+# model's rate; and where the model beats the first guess there, the weights lean towards it as if this many
+# more frames of held-out keys had agreed with it (on its own data it is far better than the first guess,
+# and a few held-out frames say little).
 SHORTEST_HELD_OUT_GAP = 3
 PRIOR_HELD_OUT_FRAMES = 3.0
 
@@ -221,41 +230,86 @@ def held_out_keys(known: np.ndarray, longest_gap: float) -> np.ndarray:
     return held_out
 
 
-def held_out_weights(model: MotionModel, motion: Motion, known: np.ndarray, scale: float) -> tuple[float, float]:
-    """How much of the model's correction to keep, (root position, pose) each in [0, 1]: refill the take
-    with every other key left out, and take the share of the correction at those keys that brings the
-    guess closest to them (least squares over the root's positions, and over every joint's position
-    relative to the root), drawn towards 1 by :data:`PRIOR_HELD_OUT_FRAMES`."""
+@dataclass(frozen=True)
+class HeldOutEvidence:
+    """How the model did on keys held out of the take, for the root's position and for the pose (every
+    joint's position relative to the root): the share of its correction there that came closest to the
+    keys, and how far the first guess was from them (mean per frame)."""
+
+    root_share: float
+    pose_share: float
+    root_guess_error: float
+    pose_guess_error: float
+
+    def root_weight(self, mean_change: float) -> float:
+        return _capped(self.root_share, self.root_guess_error, mean_change)
+
+    def pose_weight(self, mean_change: float) -> float:
+        return _capped(self.pose_share, self.pose_guess_error, mean_change)
+
+
+def _capped(share: float, guess_error: float, mean_change: float) -> float:
+    """``share``, and at most what keeps the model's mean change to the take within the first guess's
+    error at the held-out keys, whose gaps are twice as long: a correction far beyond what the
+    guess can be wrong by is the model's invention, not the motion's."""
+    if mean_change <= guess_error:
+        return share
+    return min(share, guess_error / mean_change)
+
+
+def held_out_evidence(model: MotionModel, motion: Motion, known: np.ndarray, scale: float) -> HeldOutEvidence | None:
+    """The model's fill of the take with every other key left out, scored on those keys (None where no
+    key can be left out)."""
     held_out = held_out_keys(known, (model.window_length - 2) * scale)
     gaps = _gap_lengths(~known | held_out[:, None])
     held_out &= gaps >= SHORTEST_HELD_OUT_GAP * scale
     if not held_out.any():
-        return 1.0, 1.0
+        return None
     thinned = known & ~held_out[:, None]
     roots, quaternions = motion.root_positions, motion.local_quaternions
     guess_roots, guess_quaternions = baselines.first_guess(roots, quaternions, thinned, scale)
     step, turns = model_correction(model, roots, quaternions, thinned, scale)
     frames = held_out
     model_quaternions = rotations.quaternion_multiply(guess_quaternions[frames], turns[frames])
+    guess_pose = _pose(motion.skeleton, guess_quaternions[frames])
+    pose_error = _pose(motion.skeleton, quaternions[frames]) - guess_pose
+    pose_correction = _pose(motion.skeleton, model_quaternions) - guess_pose
+    root_error, root_correction = roots[frames] - guess_roots[frames], step[frames]
+    return HeldOutEvidence(
+        root_share=_least_squares_share(root_error, root_correction, frames.sum()),
+        pose_share=_least_squares_share(pose_error, pose_correction, frames.sum()),
+        root_guess_error=float(np.linalg.norm(root_error, axis=-1).mean()),
+        pose_guess_error=float(np.linalg.norm(pose_error, axis=(-2, -1)).mean()),
+    )
 
-    def pose(local):  # joint positions relative to the root
-        return forward_kinematics_quaternion(local, np.zeros((len(local), 3)), motion.skeleton)[1]
 
-    truth_pose, guess_pose = pose(quaternions[frames]), pose(guess_quaternions[frames])
-    pose_weight = _least_squares_share(truth_pose - guess_pose, pose(model_quaternions) - guess_pose, frames.sum())
-    root_weight = _least_squares_share(roots[frames] - guess_roots[frames], step[frames], frames.sum())
-    return root_weight, pose_weight
+def held_out_weights(model: MotionModel, motion: Motion, known: np.ndarray, scale: float) -> tuple[float, float]:
+    """The shares of the model's correction (root position, pose) the held-out keys support, 1 without any."""
+    evidence = held_out_evidence(model, motion, known, scale)
+    return (1.0, 1.0) if evidence is None else (evidence.root_share, evidence.pose_share)
+
+
+def _pose(skeleton: Skeleton, local_quaternions: np.ndarray) -> np.ndarray:
+    """Joint positions relative to the root (N, J, 3)."""
+    return forward_kinematics_quaternion(local_quaternions, np.zeros((len(local_quaternions), 3)), skeleton)[1]
+
+
+def _pose_distance(skeleton: Skeleton, a: np.ndarray, b: np.ndarray) -> float:
+    """Mean per frame of the distance between two poses' joint positions relative to the root."""
+    return float(np.linalg.norm(_pose(skeleton, a) - _pose(skeleton, b), axis=(-2, -1)).mean())
 
 
 def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: int) -> float:
-    """argmin over w in [0, 1] of |error - w correction|^2 + prior (w - 1)^2, the prior weighing as much as
-    PRIOR_HELD_OUT_FRAMES frames of the first guess's own error: a correction far larger than that error
-    and not along it is left out, however few the held-out frames."""
+    """argmin over w in [0, 1] of |error - w correction|^2: the share of the correction that brings the
+    guess closest to the truth. Where the whole correction beats no correction, it is drawn towards 1
+    as if PRIOR_HELD_OUT_FRAMES more frames had agreed with it; where it does not, nothing draws it."""
     power = float((correction * correction).sum())
     if power < 1e-12:
         return 1.0
-    prior = PRIOR_HELD_OUT_FRAMES / num_frames * float((error * error).sum())
-    return float(np.clip((float((error * correction).sum()) + prior) / (power + prior), 0.0, 1.0))
+    alignment = float((error * correction).sum())
+    model_wins = power < 2.0 * alignment  # |error - correction|^2 < |error|^2
+    prior = PRIOR_HELD_OUT_FRAMES / num_frames * power if model_wins else 0.0
+    return float(np.clip((alignment + prior) / (power + prior), 0.0, 1.0))
 
 
 def _gap_lengths(unknown: np.ndarray) -> np.ndarray:
