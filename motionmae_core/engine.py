@@ -155,6 +155,7 @@ def model_correction(
         guess_roots, guess_quaternions = baselines.first_guess(root_positions, local_quaternions, known)
         return _difference(guess_roots, guess_quaternions, filled_roots, filled_quaternions, known)
 
+    _check_gaps_fit(known, model.window_length, scale, model.skeleton.names)
     model_frames = int(np.floor((num_frames - 1) / scale + 1e-9)) + 1
     nearest = np.clip(np.rint(np.arange(num_frames) / scale).astype(np.int64), 0, model_frames - 1)
     distance = np.abs(np.arange(num_frames) / scale - nearest)
@@ -412,18 +413,44 @@ def _fill_windows(model: MotionModel, root_positions, local_quaternions, known):
     return filled_roots, filled_quaternions
 
 
-def _gap_message(known, frame, joint, joint_name, window) -> str:
+def _gap_message(known, frame, joint, joint_name, window, between_limit=None, outside_limit=None) -> str:
+    """Why the gap around ``frame`` of ``joint`` cannot be filled; the limits are in the take's frames
+    (by default those of a take at the model's rate)."""
+    between_limit = window - 2 if between_limit is None else between_limit
+    outside_limit = window - 1 if outside_limit is None else outside_limit
     keyed = np.flatnonzero(known[:, joint])
     before = keyed[keyed < frame]
     after = keyed[keyed > frame]
     first = before[-1] + 1 if len(before) else 0
     last = after[0] - 1 if len(after) else len(known) - 1
     length = last - first + 1
-    where = "after the last key" if not len(after) else f"between keys at frames {first - 1} and {last + 1}"
+    if not len(after):
+        where = "after the last key"
+    elif not len(before):
+        where = f"before the first key (frame {last + 1})"
+    else:
+        where = f"between keys at frames {first - 1} and {last + 1}"
     return (
         f"the gap of {length} frames {where} on joint {joint_name} does not fit the model's window of {window} frames "
-        f"(at most {window - 2} frames between two keys, {window - 1} after the last); key a pose inside it"
+        f"(at most {between_limit} frames between two keys, {outside_limit} before the first or after the last); "
+        "key a pose inside it"
     )
+
+
+def _check_gaps_fit(known: np.ndarray, window: int, scale: float, names) -> None:
+    """Refuses, in the take's frames, a gap that would not fit the model's window once the take is at the
+    model's rate (each key may move by half a frame of that rate, so a frame of it is kept spare)."""
+    between_limit = int(np.floor((window - 2) * scale)) - 1
+    outside_limit = int(np.floor((window - 2) * scale))
+    previous, following = baselines._previous_and_next_keys(known)
+    num_frames = len(known)
+    inside = (previous >= 0) & (following < num_frames)
+    too_long = ~known & np.where(inside, following - previous - 1 > between_limit, np.where(
+        previous >= 0, np.arange(num_frames)[:, None] - previous > outside_limit, following > outside_limit
+    ))
+    if too_long.any():
+        frame, joint = np.argwhere(too_long)[0]
+        raise FillError(_gap_message(known, frame, joint, names[joint], window, between_limit, outside_limit))
 
 
 def _continuous_signs(quaternions: np.ndarray, known: np.ndarray) -> np.ndarray:

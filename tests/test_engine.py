@@ -277,3 +277,22 @@ def test_a_take_at_four_times_the_models_rate_is_filled_at_the_models_rate():
     with pytest.raises(engine.FillError, match="does not fit"):
         known[[80, 88, 200]] = False
         engine.fill_motion(motion, known, model)
+
+
+def test_gap_messages_say_where_the_gap_is_and_the_limit_at_the_takes_rate():
+    motion = make_motion(num_frames=200)
+    known = np.zeros((200, 4), dtype=bool)
+    known[[120, 199]] = True
+    with pytest.raises(engine.FillError, match=r"gap of 120 frames before the first key \(frame 120\)"):
+        engine.fill_motion(motion, known, EchoModel(motion.skeleton))
+    # at 120 fps a 30 fps model's window spans four times the frames, less one of its frames for the keys' moves
+    fast = Motion(motion.skeleton, motion.root_positions, motion.local_quaternions, 1 / 120)
+    known = np.zeros((200, 4), dtype=bool)
+    known[[0, 199]] = True
+    engine.fill_motion(fast, known, ShiftingModel(motion.skeleton, frame_time=1 / 30))
+    long_take = make_motion(num_frames=400)
+    long_take = Motion(long_take.skeleton, long_take.root_positions, long_take.local_quaternions, 1 / 120)
+    known = np.zeros((400, 4), dtype=bool)
+    known[[0, 300, 399]] = True
+    with pytest.raises(engine.FillError, match=r"gap of 299 frames between keys at frames 0 and 300.*at most 251 frames"):
+        engine.fill_motion(long_take, known, ShiftingModel(motion.skeleton, frame_time=1 / 30))
