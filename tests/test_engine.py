@@ -294,5 +294,6 @@ def test_gap_messages_say_where_the_gap_is_and_the_limit_at_the_takes_rate():
     long_take = Motion(long_take.skeleton, long_take.root_positions, long_take.local_quaternions, 1 / 120)
     known = np.zeros((400, 4), dtype=bool)
     known[[0, 300, 399]] = True
-    with pytest.raises(engine.FillError, match=r"gap of 299 frames between keys at frames 0 and 300.*at most 251 frames"):
+    refusal = r"gap of 299 frames between keys at frames 0 and 300.*at most 251 frames"
+    with pytest.raises(engine.FillError, match=refusal):
         engine.fill_motion(long_take, known, ShiftingModel(motion.skeleton, frame_time=1 / 30))
