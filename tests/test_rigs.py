@@ -124,8 +124,9 @@ def _cmu_names():
         spec += [(f"{side}Foot", f"{side}Leg"), (f"{side}ToeBase", f"{side}Foot"), (f"{side}Shoulder", "Spine1")]
         spec += [(f"{side}Arm", f"{side}Shoulder"), (f"{side}ForeArm", f"{side}Arm"), (f"{side}Hand", f"{side}ForeArm")]
         spec += [(f"{side}FingerBase", f"{side}Hand"), (f"{s}Thumb", f"{side}Hand")]
-    # the model's own name "Spine" is on CMU's middle spine bone; its chest is the bone both arms hang from
-    joints = ["Hips", "Spine", "Spine1", "Neck", "Head"]
+    # the model's spine is the first bone above the hips (LowerBack, not CMU's middle bone "Spine"),
+    # its chest the bone both arms hang from
+    joints = ["Hips", "LowerBack", "Spine1", "Neck", "Head"]
     for side in ("Left", "Right"):
         joints += [f"{side}Shoulder", f"{side}Arm", f"{side}ForeArm", f"{side}Hand"]
     for side in ("Left", "Right"):
@@ -198,9 +199,12 @@ def test_missing_core_joints_are_named():
     )
     joints, joint_parents = bone_names.BANDAI_NAMCO_2_JOINTS, bone_names.BANDAI_NAMCO_2_PARENTS
     matched = bone_names.match_bones(joints, joint_parents, names, parents)
-    # without legs there are no hips to hang them from: the root is missing too
+    # without legs the hips are the bone named so below the chest
+    assert matched[0] == names.index("mixamorig:Hips")
     missing = bone_names.missing_core_joints(joints, joint_parents, matched)
-    assert missing == ["Hips", "UpperLeg_L", "LowerLeg_L", "UpperLeg_R", "LowerLeg_R"]
+    assert missing == ["UpperLeg_L", "LowerLeg_L", "UpperLeg_R", "LowerLeg_R"]
+    without_hips = [None if joint == 0 else bone for joint, bone in enumerate(matched)]
+    assert bone_names.missing_core_joints(joints, joint_parents, without_hips)[0] == "Hips"
     assert bone_names.missing_core_joints(joints, joint_parents, joints) == []
 
 
