@@ -31,7 +31,9 @@ The body's centre is read from the hierarchy, one rule for every rig:
   ``Hips``, Rigify's ``spine``, CC3's ``CC_Base_Hip`` above
   ``CC_Base_Pelvis`` and ``CC_Base_Waist``, Quaternius's ``Body`` above
   ``Hips`` and the legs); without legs in the chest's bone tree, the bone
-  named hips or pelvis below the chest, else the lowest one;
+  named hips or pelvis below the chest, else the lowest one; with neither
+  (every limb in a bone tree of its own), the bone named hips, pelvis or
+  spine;
 - chest: the lowest bone both arms hang from (Mixamo's ``Spine2``, Rigify's
   ``spine.003``, CMU's ``Spine1``, Unreal's ``spine_05``);
 - spine: the first bone above the hips towards the chest, passing bones
@@ -123,8 +125,12 @@ def split_name(name: str) -> tuple[list[str], str | None, int]:
 
 
 def _last_words_in(words: list[str], table) -> str | None:
-    """The longest run of the last words that ``table`` knows, run together (``character up leg`` -> upleg)."""
-    return next((key for start in range(len(words)) if (key := "".join(words[start:])) in table), None)
+    """The longest run of the last words that ``table`` knows, run together (``character up leg`` -> upleg),
+    where no word before it is in ``table`` too (``calf knee``: Unreal's corrective bone below the calf)."""
+    for start in range(len(words)):
+        if "".join(words[start:]) in table:
+            return None if table.keys() & set(words[:start]) else "".join(words[start:])
+    return None
 
 
 def limb_parts(name: str) -> tuple[tuple[str, ...], str, int] | None:
@@ -228,30 +234,31 @@ def body_parts(names: Sequence[str], parents: Sequence[int]) -> dict[str, int]:
     return _read_rig(names, parents)[0]
 
 
-def _read_rig(names: Sequence[str], parents: Sequence[int]) -> tuple[dict[str, int], list[int]]:
-    """(:func:`body_parts`, the parents it read them with: the rig's own, or those of its deform bones)."""
-    parts = _body_parts(names, _Tree(parents))
+def _read_rig(names: Sequence[str], parents: Sequence[int]) -> tuple[dict[str, int], list[int], list[str]]:
+    """(:func:`body_parts`, the parents it read them with: the rig's own, or those of its deform bones;
+    notes on limb bones left out for where they hang)."""
+    parts, notes = _body_parts(names, _Tree(parents))
     deform, deform_parents = _deform_bones(names, parents)
     if deform:
-        deform_parts = _body_parts([names[index] for index in deform], _Tree(deform_parents))
+        deform_parts, deform_notes = _body_parts([names[index] for index in deform], _Tree(deform_parents))
         if len(deform_parts) >= len(parts):
             hierarchy = [-1] * len(names)
             for index, parent in zip(deform, deform_parents, strict=True):
                 hierarchy[index] = deform[parent] if parent >= 0 else -1
-            return {part: deform[bone] for part, bone in deform_parts.items()}, hierarchy
-    return parts, list(parents)
+            return {part: deform[bone] for part, bone in deform_parts.items()}, hierarchy, deform_notes
+    return parts, list(parents), notes
 
 
-def _body_parts(names: Sequence[str], tree: _Tree) -> dict[str, int]:
-    parts = _limbs(names, tree)
+def _body_parts(names: Sequence[str], tree: _Tree) -> tuple[dict[str, int], list[str]]:
+    parts, notes = _limbs(names, tree)
     arms = [parts.get(f"{_first(parts, ARM, side)}.{side}") for side in SIDES]
     legs = [parts.get(f"{_first(parts, LEG, side)}.{side}") for side in SIDES]
     chest = tree.common_ancestor(*arms) if None not in arms else None
     hips = None
     if None not in legs:
         hips = tree.common_ancestor(*legs, *([chest] if chest is not None else []))
-    if hips is None and chest is not None:
-        hips = _bottom_of_spine(names, tree, chest)
+    if hips is None:
+        hips = _bottom_of_spine(names, tree, chest) if chest is not None else _hips_by_name(names, tree)
     if hips is not None:
         parts["hips"] = hips
     if chest is not None and chest != hips:
@@ -266,28 +273,30 @@ def _body_parts(names: Sequence[str], tree: _Tree) -> dict[str, int]:
             neck = tree.between(chest, head)
             if neck:
                 parts["neck"] = neck[0]
-    return parts
+    return parts, notes
 
 
-def _limbs(names: Sequence[str], tree: _Tree) -> dict[str, int]:
+def _limbs(names: Sequence[str], tree: _Tree) -> tuple[dict[str, int], list[str]]:
     """Each arm and leg from the top down: a part's bone is the topmost one below the part above whose name
     can mean it; a core part that is missing takes the bone above when that one's name can mean it too
-    (a ``Shoulder`` above an ``Elbow``, with no collar: the upper arm)."""
+    (a ``Shoulder`` above an ``Elbow``, with no collar: the upper arm). Also returns notes on bones named
+    as a part that do not hang from the part above (IK feet on the root bone)."""
     labels = [limb_parts(name) for name in names]
     parts: dict[str, int] = {}
+    notes = []
     for side in SIDES:
         for chain in (ARM, LEG):
             above, used = None, set()
             for part in chain:
-                candidates = [
+                named = [
                     index
                     for index, label in enumerate(labels)
-                    if label is not None
-                    and label[1] == side
-                    and part in label[0]
-                    and index not in used
-                    and (above is None or tree.is_below(index, above))
+                    if label is not None and label[1] == side and part in label[0] and index not in used
                 ]
+                candidates = [index for index in named if above is None or tree.is_below(index, above)]
+                strays = [index for index in named if index not in candidates and labels[index][0][0] == part]
+                if strays and not candidates:
+                    notes.append(f"bone '{names[strays[0]]}' does not hang from '{names[above]}'")
                 if candidates:
                     # the topmost: the first segment of a part split in several (Rigify's DEF-thigh.L,
                     # DEF-thigh.L.001); of two side by side, the one whose name means the part first
@@ -303,7 +312,7 @@ def _limbs(names: Sequence[str], tree: _Tree) -> dict[str, int]:
                 core = key in CORE_PARTS
                 if core and key not in parts and upper_key in parts and part in labels[parts[upper_key]][0]:
                     parts[key] = parts.pop(upper_key)
-    return parts
+    return parts, notes
 
 
 def _first(parts: dict[str, int], chain: tuple[str, ...], side: str) -> str | None:
@@ -316,6 +325,16 @@ def _bottom_of_spine(names, tree: _Tree, chest: int) -> int | None:
     chest, else the lowest of its ancestors that is no helper."""
     below = [index for index in tree.path_up(chest)[1:] if _centre_words(names[index]) is not None]
     return next((index for index in below if _is_hips(names[index])), below[-1] if below else None)
+
+
+def _hips_by_name(names, tree: _Tree) -> int | None:
+    """The hips of a rig whose arms and legs are each in a bone tree of their own: the topmost bone named
+    hips or pelvis, else named spine (Rigify's spine chain starts at the hips)."""
+    for is_hips in (_is_hips, lambda name: _centre_words(name) == ["spine"]):
+        named = [index for index, name in enumerate(names) if is_hips(name)]
+        if named:
+            return min(named, key=lambda index: (tree.depth[index], index))
+    return None
 
 
 def _find_head(names, tree: _Tree, chest: int, taken: set[int]) -> int | None:
@@ -350,7 +369,7 @@ def match_bones_with_notes(
     joint's bone is below the bone of the nearest joint above it that has one,
     in the hierarchy the parts were read with (a bone that is not is dropped).
     """
-    bone_parts, hierarchy = _read_rig(bone_names, bone_parents)
+    bone_parts, hierarchy, notes = _read_rig(bone_names, bone_parents)
     result: list[int | None] = [None] * len(joint_names)
     for part, joint in body_parts(joint_names, joint_parents).items():
         result[joint] = bone_parts.get(part)
@@ -360,7 +379,7 @@ def match_bones_with_notes(
         if result[joint] is None and bone_index.get(name) not in used | {None}:
             result[joint] = bone_index[name]
             used.add(result[joint])
-    return result, _drop_against_hierarchy(joint_names, joint_parents, bone_names, _Tree(hierarchy), result)
+    return result, notes + _drop_against_hierarchy(joint_names, joint_parents, bone_names, _Tree(hierarchy), result)
 
 
 def _drop_against_hierarchy(joint_names, joint_parents, bone_names, tree: _Tree, result) -> list[str]:
