@@ -61,17 +61,18 @@ def map_joints_to_bones(skeleton, armature) -> list[str | None]:
     ]
 
 
-def detect_bone_map(armature, joint_names, joint_parents) -> int:
-    """Fills the armature's bone map with the bones found by name for the joints; returns how many have one."""
+def detect_bone_map(armature, joint_names, joint_parents) -> tuple[int, list[str]]:
+    """Fills the armature's bone map with the bones found by name for the joints; returns how many have one
+    and notes on bones named as a body part but left out, as they do not hang where that part would."""
     rig = armature_rig(armature)
-    bones = bone_names.match_bones(joint_names, joint_parents, rig.names, rig.parents)
+    bones, notes = bone_names.match_bones_with_notes(joint_names, joint_parents, rig.names, rig.parents)
     entries = armature.data.motionmae_bone_map
     entries.clear()
     for joint, bone in zip(joint_names, bones, strict=True):
         entry = entries.add()
         entry.joint = joint
         entry.bone = rig.names[bone] if bone is not None else ""
-    return sum(bone is not None for bone in bones)
+    return sum(bone is not None for bone in bones), notes
 
 
 def _is_static_at_rest(pose_bone, fcurves) -> bool:

@@ -79,6 +79,10 @@ class MOTIONMAE_OT_detect_bone_map(_ArmatureOperator, bpy.types.Operator):
         except fill.MotionMAEError as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
-        found = bone_map.detect_bone_map(armature, names, parents)
-        self.report({"INFO"}, f"Found bones for {found} of {len(names)} joints on '{armature.name}'")
+        found, notes = bone_map.detect_bone_map(armature, names, parents)
+        message = f"Found bones for {found} of {len(names)} joints on '{armature.name}'"
+        if notes:
+            more = f" and {len(notes) - 3} more" if len(notes) > 3 else ""
+            message += f"; left out as they hang elsewhere: {'; '.join(notes[:3])}{more}"
+        self.report({"WARNING"} if notes else {"INFO"}, message)
         return {"FINISHED"}

@@ -283,7 +283,7 @@ def _limbs(names: Sequence[str], tree: _Tree) -> tuple[dict[str, int], list[str]
     as a part that do not hang from the part above (IK feet on the root bone)."""
     labels = [limb_parts(name) for name in names]
     parts: dict[str, int] = {}
-    notes = []
+    notes, strayed = [], set()
     for side in SIDES:
         for chain in (ARM, LEG):
             above, used = None, set()
@@ -296,7 +296,10 @@ def _limbs(names: Sequence[str], tree: _Tree) -> tuple[dict[str, int], list[str]
                 candidates = [index for index in named if above is None or tree.is_below(index, above)]
                 strays = [index for index in named if index not in candidates and labels[index][0][0] == part]
                 if strays and not candidates:
-                    notes.append(f"bone '{names[strays[0]]}' does not hang from '{names[above]}'")
+                    # the rest of the limb hangs from the stray bone, if at all: leave it out too
+                    notes.append(f"bone '{names[strays[0]]}' {_hangs_apart(tree, strays[0], above)} '{names[above]}'")
+                    strayed.add(f"{part}.{side}")
+                    break
                 if candidates:
                     # the topmost: the first segment of a part split in several (Rigify's DEF-thigh.L,
                     # DEF-thigh.L.001); of two side by side, the one whose name means the part first
@@ -309,10 +312,16 @@ def _limbs(names: Sequence[str], tree: _Tree) -> tuple[dict[str, int], list[str]
                     used.add(above)
             for upper, part in zip(chain, chain[1:], strict=False):
                 key, upper_key = f"{part}.{side}", f"{upper}.{side}"
-                core = key in CORE_PARTS
-                if core and key not in parts and upper_key in parts and part in labels[parts[upper_key]][0]:
+                can_move = key in CORE_PARTS and key not in parts and key not in strayed and upper_key in parts
+                if can_move and part in labels[parts[upper_key]][0]:
                     parts[key] = parts.pop(upper_key)
     return parts, notes
+
+
+def _hangs_apart(tree: _Tree, bone: int, above: int) -> str:
+    """How ``bone`` fails to hang from ``above``, for a note."""
+    in_another_tree = tree.path_up(bone)[-1] != tree.path_up(above)[-1]
+    return "is in a bone tree apart from" if in_another_tree else "does not hang from"
 
 
 def _first(parts: dict[str, int], chain: tuple[str, ...], side: str) -> str | None:
@@ -379,7 +388,9 @@ def match_bones_with_notes(
         if result[joint] is None and bone_index.get(name) not in used | {None}:
             result[joint] = bone_index[name]
             used.add(result[joint])
-    return result, notes + _drop_against_hierarchy(joint_names, joint_parents, bone_names, _Tree(hierarchy), result)
+    dropped = _drop_against_hierarchy(joint_names, joint_parents, bone_names, _Tree(hierarchy), result)
+    # a bone of a joint's name left out as a limb's part already has its note
+    return result, notes + [note for note in dropped if not any(note.split(" (")[0] in seen for seen in notes)]
 
 
 def _drop_against_hierarchy(joint_names, joint_parents, bone_names, tree: _Tree, result) -> list[str]:
@@ -395,8 +406,9 @@ def _drop_against_hierarchy(joint_names, joint_parents, bone_names, tree: _Tree,
         if above is None or tree.is_below(result[joint], result[above]):
             continue
         if not dropped.intersection(path[: path.index(above)]):
+            how = _hangs_apart(tree, result[joint], result[above])
             notes.append(
-                f"bone '{bone_names[result[joint]]}' ({joint_names[joint]}) does not hang from "
+                f"bone '{bone_names[result[joint]]}' ({joint_names[joint]}) {how} "
                 f"'{bone_names[result[above]]}' ({joint_names[above]})"
             )
         result[joint] = None

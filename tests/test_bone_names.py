@@ -705,8 +705,8 @@ def test_bones_in_separate_trees_are_left_out_with_a_note():
     (names, parents), _ = CONVENTIONS["Rigify deform-only copy, legs as roots"]
     got, notes = detected(names, parents)
     assert notes == [
-        "bone 'DEF-thigh.L' (UpperLeg_L) does not hang from 'DEF-spine' (Hips)",
-        "bone 'DEF-thigh.R' (UpperLeg_R) does not hang from 'DEF-spine' (Hips)",
+        "bone 'DEF-thigh.L' (UpperLeg_L) is in a bone tree apart from 'DEF-spine' (Hips)",
+        "bone 'DEF-thigh.R' (UpperLeg_R) is in a bone tree apart from 'DEF-spine' (Hips)",
     ]
     assert bone_names.missing_core_joints(JOINTS, bone_names.BANDAI_NAMCO_2_PARENTS, list(got.values())) == [
         "UpperLeg_L", "LowerLeg_L", "UpperLeg_R", "LowerLeg_R",
@@ -715,7 +715,7 @@ def test_bones_in_separate_trees_are_left_out_with_a_note():
     every_limb_a_root = [-1 if index in roots else parent for index, parent in enumerate(parents)]
     got, notes = detected(names, every_limb_a_root)
     assert {joint for joint, bone in got.items() if bone} == {"Hips"}
-    assert len(notes) == 4 and all("does not hang from 'DEF-spine' (Hips)" in note for note in notes)
+    assert len(notes) == 4 and all("is in a bone tree apart from 'DEF-spine' (Hips)" in note for note in notes)
 
 
 def test_ik_feet_on_the_root_are_left_out_with_a_note():
@@ -745,4 +745,7 @@ Foot_{s}
 """)
     got, notes = detected(names, parents)
     assert got["Foot_L"] is None and got["Toes_L"] is None and got["LowerLeg_L"] == "LowerLeg_L"
-    assert "bone 'Foot_L' does not hang from 'LowerLeg_L'" in notes
+    assert notes == [
+        "bone 'Foot_L' is in a bone tree apart from 'LowerLeg_L'",
+        "bone 'Foot_R' is in a bone tree apart from 'LowerLeg_R'",
+    ]
