@@ -105,6 +105,9 @@ RIGIFY_GENERATED = expected(
     "DEF-thigh.{s} DEF-shin.{s} DEF-foot.{s} DEF-toe.{s}",
 )
 
+# each limb's deform bones are a bone tree of their own: only the hips can follow the model
+RIGIFY_DEFORM_ONLY = {joint: ("DEF-spine" if joint == "Hips" else None) for joint in JOINTS}
+
 
 def import_rig(bpy, path):
     """The armature Blender's own importer makes of a BVH, FBX or glTF file."""
@@ -200,8 +203,7 @@ def test_a_deform_only_rigify_copy_gives_a_map_and_a_clear_message(addon, empty_
     copy = deform_only_copy(bpy, rig)
     assert len([bone for bone in copy.data.bones if bone.parent is None]) > 1
     found, notes = detected_map(bpy, copy)
-    # each limb is a bone tree of its own: no bone of them can follow the model's hips
-    assert {joint: bone for joint, bone in found.items() if bone} == {"Hips": "DEF-spine"}
+    assert found == RIGIFY_DEFORM_ONLY
     assert "bone 'DEF-thigh.L' (UpperLeg_L) is in a bone tree apart from 'DEF-spine' (Hips)" in notes
     assert "bone 'DEF-upper_arm.L' is in a bone tree apart from 'DEF-shoulder.L'" in notes
 

@@ -78,7 +78,7 @@ def mapping_table_row(rig: str, names, parents, want: dict[str, str | None]) -> 
     ]
     unmapped = [joint for joint in JOINTS if want[joint] is None and got[joint] is None]
     if unmapped:
-        problems.append(f"rightly none for {', '.join(unmapped)}")
+        problems.append(f"rightly none for {', '.join(unmapped) if len(unmapped) < 8 else f'{len(unmapped)} joints'}")
     return rig, f"{sum(bone is not None for bone in got.values())} / 21", "; ".join(problems + notes) or "-"
 
 
