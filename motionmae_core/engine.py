@@ -241,21 +241,24 @@ class HeldOutEvidence:
     pose_share: float
     root_guess_error: float
     pose_guess_error: float
+    # whether the held-out keys lie as far from the keys kept around them as half the take's longest gap
+    # (every other key of evenly spaced keys: twice that), so that the guess's error there bounds its error
+    # anywhere in the take's own gaps
+    bounds_the_gaps: bool
 
     def root_weight(self, mean_change: float) -> float:
-        return _capped(self.root_share, self.root_guess_error, mean_change)
+        return self._capped(self.root_share, self.root_guess_error, mean_change)
 
     def pose_weight(self, mean_change: float) -> float:
-        return _capped(self.pose_share, self.pose_guess_error, mean_change)
+        return self._capped(self.pose_share, self.pose_guess_error, mean_change)
 
-
-def _capped(share: float, guess_error: float, mean_change: float) -> float:
-    """``share``, and at most what keeps the model's mean change to the take within the first guess's
-    error at the held-out keys, whose gaps are twice as long: a correction far beyond what the
-    guess can be wrong by is the model's invention, not the motion's."""
-    if mean_change <= guess_error:
-        return share
-    return min(share, guess_error / mean_change)
+    def _capped(self, share: float, guess_error: float, mean_change: float) -> float:
+        """``share``, and at most what keeps the model's mean change to the take within the first guess's
+        error at the held-out keys: a correction far beyond what the guess can be wrong by is the
+        model's invention, not the motion's."""
+        if not self.bounds_the_gaps or mean_change <= guess_error:
+            return share
+        return min(share, guess_error / mean_change)
 
 
 def held_out_evidence(model: MotionModel, motion: Motion, known: np.ndarray, scale: float) -> HeldOutEvidence | None:
@@ -276,11 +279,15 @@ def held_out_evidence(model: MotionModel, motion: Motion, known: np.ndarray, sca
     pose_error = _pose(motion.skeleton, quaternions[frames]) - guess_pose
     pose_correction = _pose(motion.skeleton, model_quaternions) - guess_pose
     root_error, root_correction = roots[frames] - guess_roots[frames], step[frames]
+    previous, following = baselines._previous_and_next_keys(thinned.all(axis=1, keepdims=True))
+    frame = np.arange(len(known))[:, None]
+    distance = np.minimum(frame - previous, following - frame)[frames, 0]
     return HeldOutEvidence(
         root_share=_least_squares_share(root_error, root_correction, frames.sum()),
         pose_share=_least_squares_share(pose_error, pose_correction, frames.sum()),
         root_guess_error=float(np.linalg.norm(root_error, axis=-1).mean()),
         pose_guess_error=float(np.linalg.norm(pose_error, axis=(-2, -1)).mean()),
+        bounds_the_gaps=bool(np.median(distance) >= _gap_lengths(~known).max() / 2),
     )
 
 

@@ -9,12 +9,17 @@ model=${1:-motionmae_core/weights/motionmae-small-bn2.pt}
 h36m_model=${2:-models/motionmae-small-h36m.pt}  # scripts/train_h36m.sh
 cache=$(../shared/data/unpack.sh)
 data=$cache/bandai-namco/Bandai-Namco-Research-Motiondataset-2/data
+unseen=$cache/bandai-namco/Bandai-Namco-Research-Motiondataset-1/data  # its test split: contents held out of training
 out=docs/results
 mkdir -p "$out"
 "$motionmae" bench --data "$data" --checkpoint "$model" --json "$out/bn2_mib.json" | tee "$out/bn2_mib.txt"
 "$motionmae" bench --data "$data" --checkpoint "$model" --protocol keys --json "$out/bn2_keys.json" | tee "$out/bn2_keys.txt"
 "$motionmae" bench --data "$data" --checkpoint "$model" --protocol prediction --json "$out/bn2_prediction.json" \
   | tee "$out/bn2_prediction.txt"
+"$motionmae" bench --data "$unseen" --checkpoint "$model" --json "$out/bn1_mib.json" | tee "$out/bn1_mib.txt"
+"$motionmae" bench --data "$unseen" --checkpoint "$model" --protocol keys --json "$out/bn1_keys.json" | tee "$out/bn1_keys.txt"
+# the shipped model's add-on on third-party rigs and BN2 rig variants, in Blender (bpy)
+.venv/bin/python -m blender_addon.rig_benchmark --json "$out/rigs.json" | tee "$out/rigs.txt"
 "$motionmae" bench-h36m --data "$cache/h3.6m/dataset" --checkpoint "$h36m_model" --json "$out/h36m_pred.json" | tee "$out/h36m_pred.txt"
 # from the table's first line: Blender's BVH importer prints to stdout too
 "$motionmae" bench-speed --checkpoint "$model" --blender | sed -n '/^SPEED/,$p' | tee "$out/speed.txt"
