@@ -219,6 +219,12 @@ SHORTEST_CORRECTED_GAP = 3
 # and a few held-out frames say little).
 SHORTEST_HELD_OUT_GAP = 3
 PRIOR_HELD_OUT_FRAMES = 3.0
+# Held-out keys next to a kept one say little (both fills are close to it there): they count from this
+# many of the model's frames away from the nearest kept key.
+NEAREST_KEPT_KEY = 2
+# The model's correction is clearly worse than none where it misses the held-out keys by more than this
+# times the first guess's (squared) error; then nothing draws its share towards 1.
+CLEAR_LOSS = 1.5
 
 
 def held_out_keys(known: np.ndarray, longest_gap: float) -> np.ndarray:
@@ -266,7 +272,10 @@ def held_out_evidence(model: MotionModel, motion: Motion, known: np.ndarray, sca
     key can be left out)."""
     held_out = held_out_keys(known, (model.window_length - 2) * scale)
     gaps = _gap_lengths(~known | held_out[:, None])
-    held_out &= gaps >= SHORTEST_HELD_OUT_GAP * scale
+    previous, following = baselines._previous_and_next_keys((known & ~held_out[:, None]).all(axis=1, keepdims=True))
+    frame = np.arange(len(known))[:, None]
+    distance = np.minimum(frame - previous, following - frame)[:, 0]
+    held_out &= (gaps >= SHORTEST_HELD_OUT_GAP * scale) & (distance >= NEAREST_KEPT_KEY * scale)
     if not held_out.any():
         return None
     thinned = known & ~held_out[:, None]
@@ -279,15 +288,12 @@ def held_out_evidence(model: MotionModel, motion: Motion, known: np.ndarray, sca
     pose_error = _pose(motion.skeleton, quaternions[frames]) - guess_pose
     pose_correction = _pose(motion.skeleton, model_quaternions) - guess_pose
     root_error, root_correction = roots[frames] - guess_roots[frames], step[frames]
-    previous, following = baselines._previous_and_next_keys(thinned.all(axis=1, keepdims=True))
-    frame = np.arange(len(known))[:, None]
-    distance = np.minimum(frame - previous, following - frame)[frames, 0]
     return HeldOutEvidence(
         root_share=_least_squares_share(root_error, root_correction, frames.sum()),
         pose_share=_least_squares_share(pose_error, pose_correction, frames.sum()),
         root_guess_error=float(np.linalg.norm(root_error, axis=-1).mean()),
         pose_guess_error=float(np.linalg.norm(pose_error, axis=(-2, -1)).mean()),
-        bounds_the_gaps=bool(np.median(distance) >= _gap_lengths(~known).max() / 2),
+        bounds_the_gaps=bool(np.median(distance[frames]) >= _gap_lengths(~known).max() / 2),
     )
 
 
@@ -309,14 +315,15 @@ def _pose_distance(skeleton: Skeleton, a: np.ndarray, b: np.ndarray) -> float:
 
 def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: int) -> float:
     """argmin over w in [0, 1] of |error - w correction|^2: the share of the correction that brings the
-    guess closest to the truth. Where the whole correction beats no correction, it is drawn towards 1
-    as if PRIOR_HELD_OUT_FRAMES more frames had agreed with it; where it does not, nothing draws it."""
+    guess closest to the truth, drawn towards 1 as if PRIOR_HELD_OUT_FRAMES more frames had agreed with
+    it, unless the whole correction is clearly worse than none (CLEAR_LOSS)."""
     power = float((correction * correction).sum())
     if power < 1e-12:
         return 1.0
     alignment = float((error * correction).sum())
-    model_wins = power < 2.0 * alignment  # |error - correction|^2 < |error|^2
-    prior = PRIOR_HELD_OUT_FRAMES / num_frames * power if model_wins else 0.0
+    guess_loss = float((error * error).sum())
+    model_loss = guess_loss - 2.0 * alignment + power  # |error - correction|^2
+    prior = 0.0 if model_loss > CLEAR_LOSS * guess_loss else PRIOR_HELD_OUT_FRAMES / num_frames * power
     return float(np.clip((alignment + prior) / (power + prior), 0.0, 1.0))
 
 
