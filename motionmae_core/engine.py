@@ -222,9 +222,14 @@ PRIOR_HELD_OUT_FRAMES = 3.0
 # Held-out keys next to a kept one say little (both fills are close to it there): they count from this
 # many of the model's frames away from the nearest kept key.
 NEAREST_KEPT_KEY = 2
-# The model's correction is clearly worse than none where it misses the held-out keys by more than this
-# times the first guess's (squared) error; then nothing draws its share towards 1.
+# The model's correction is clearly worse than none where, on at least FRAMES_TO_TELL held-out frames, it
+# misses them by more than CLEAR_LOSS times the first guess's (squared) error; then nothing draws its share
+# towards 1 (fewer frames tell too little: on Bandai-Namco-2's own 65-frame windows the model loses so on
+# 3 held-out frames in a quarter of the windows it beats the guess on).
 CLEAR_LOSS = 1.5
+FRAMES_TO_TELL = 5
+# A change to the take larger than this times the first guess's error at the held-out keys is cut down to it.
+LARGEST_CHANGE = 2.0
 
 
 def held_out_keys(known: np.ndarray, longest_gap: float) -> np.ndarray:
@@ -259,12 +264,12 @@ class HeldOutEvidence:
         return self._capped(self.pose_share, self.pose_guess_error, mean_change)
 
     def _capped(self, share: float, guess_error: float, mean_change: float) -> float:
-        """``share``, and at most what keeps the model's mean change to the take within the first guess's
-        error at the held-out keys: a correction far beyond what the guess can be wrong by is the
-        model's invention, not the motion's."""
-        if not self.bounds_the_gaps or mean_change <= guess_error:
+        """``share``, and at most what keeps the model's mean change to the take within LARGEST_CHANGE times
+        the first guess's error at the held-out keys: a correction far beyond what the guess can be wrong
+        by is the model's invention, not the motion's."""
+        if not self.bounds_the_gaps or mean_change <= LARGEST_CHANGE * guess_error:
             return share
-        return min(share, guess_error / mean_change)
+        return min(share, LARGEST_CHANGE * guess_error / mean_change)
 
 
 def held_out_evidence(model: MotionModel, motion: Motion, known: np.ndarray, scale: float) -> HeldOutEvidence | None:
@@ -316,14 +321,15 @@ def _pose_distance(skeleton: Skeleton, a: np.ndarray, b: np.ndarray) -> float:
 def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: int) -> float:
     """argmin over w in [0, 1] of |error - w correction|^2: the share of the correction that brings the
     guess closest to the truth, drawn towards 1 as if PRIOR_HELD_OUT_FRAMES more frames had agreed with
-    it, unless the whole correction is clearly worse than none (CLEAR_LOSS)."""
+    it, unless the whole correction is clearly worse than none (CLEAR_LOSS, FRAMES_TO_TELL)."""
     power = float((correction * correction).sum())
     if power < 1e-12:
         return 1.0
     alignment = float((error * correction).sum())
     guess_loss = float((error * error).sum())
     model_loss = guess_loss - 2.0 * alignment + power  # |error - correction|^2
-    prior = 0.0 if model_loss > CLEAR_LOSS * guess_loss else PRIOR_HELD_OUT_FRAMES / num_frames * power
+    clear_loss = num_frames >= FRAMES_TO_TELL and model_loss > CLEAR_LOSS * guess_loss
+    prior = 0.0 if clear_loss else PRIOR_HELD_OUT_FRAMES / num_frames * power
     return float(np.clip((alignment + prior) / (power + prior), 0.0, 1.0))
 
 

@@ -236,7 +236,7 @@ def test_a_correction_that_misses_the_held_out_keys_is_mostly_left_out():
     model = ShiftingModel(motion.skeleton)
     assert engine.held_out_keys(known, 63).sum() == 8
     root_weight, pose_weight = engine.held_out_weights(model, motion, known, 1.0)
-    assert root_weight < 0.01 and pose_weight == 1.0
+    assert root_weight < 0.01 and pose_weight == 1.0  # 8 held-out frames: enough to tell a clear loss
     filled = engine.fill_motion(motion, known, model)
     guess_root, _ = baselines.first_guess(motion.root_positions, motion.local_quaternions, known)
     lift = np.where(known[:, :1], 0.0, root_weight * model.step)
