@@ -203,7 +203,7 @@ class ShiftingModel(EchoModel):
     """Lifts every hidden root position by a fixed step (up: the canonical frame turns about it): a
     correction that is always wrong."""
 
-    def __init__(self, skeleton, step=(0.0, 20.0, 0.0), frame_time=None):
+    def __init__(self, skeleton, step=(0.0, 5.0, 0.0), frame_time=None):
         super().__init__(skeleton)
         self.step = np.asarray(step)
         self.frame_time = frame_time
@@ -251,7 +251,7 @@ def test_the_fallback_takes_the_share_the_model_loses():
     filled = engine.fill_motion(motion, known, model, fallback)
     weight, _ = engine.held_out_weights(model, motion, known, 1.0)
     guess_root, _ = baselines.first_guess(motion.root_positions, motion.local_quaternions, known)
-    expected = fallback.root_positions + weight * (guess_root + [0.0, 20.0, 0.0] - fallback.root_positions)
+    expected = fallback.root_positions + weight * (guess_root + model.step - fallback.root_positions)
     np.testing.assert_allclose(filled.root_positions[~known[:, 0]], expected[~known[:, 0]])
 
 
@@ -267,9 +267,9 @@ def test_a_take_at_four_times_the_models_rate_is_filled_at_the_models_rate():
     step, _ = engine.model_correction(model, motion.root_positions, motion.local_quaternions, known, 4.0)
     assert set(model.window_frames) == {65} and model.calls <= 3  # 101 model frames: two windows and a centred one
     assert np.abs(step[known[:, 0]]).max() == 0.0
-    np.testing.assert_allclose(step[[40, 140, 260, 360]], np.tile([0.0, 20.0, 0.0], (4, 1)), atol=1e-9)
+    np.testing.assert_allclose(step[[40, 140, 260, 360]], np.tile(model.step, (4, 1)), atol=1e-9)
     # next to a key the step ramps up over one frame of the model's rate
-    np.testing.assert_allclose(step[[1, 2, 3], 1], [5.0, 10.0, 15.0])
+    np.testing.assert_allclose(step[[1, 2, 3], 1], model.step[1] * np.array([0.25, 0.5, 0.75]))
     # a gap of two of the model's frames keeps the take's own cubic
     known[88] = True
     step, _ = engine.model_correction(model, motion.root_positions, motion.local_quaternions, known, 4.0)
@@ -297,3 +297,20 @@ def test_gap_messages_say_where_the_gap_is_and_the_limit_at_the_takes_rate():
     refusal = r"gap of 299 frames between keys at frames 0 and 300.*at most 251 frames"
     with pytest.raises(engine.FillError, match=refusal):
         engine.fill_motion(long_take, known, ShiftingModel(motion.skeleton, frame_time=1 / 30))
+
+
+def test_the_models_change_stays_within_what_the_keys_move_by():
+    """An in-place take (the root still at every key) gets no travel from a model that adds some, beyond
+    a twentieth of the body's size; a joint turns by no more than between its keys, or 10 degrees."""
+    motion = make_motion(num_frames=60)
+    still = np.tile(motion.root_positions[:1], (60, 1))
+    known = every_kth_frame(60, 4, 10)
+    step = np.tile([30.0, 0.0, 0.0], (60, 1))
+    turn = np.tile(rotations.axis_angle_to_quaternion(np.array([0.0, 0.0, 1.0])), (60, 4, 1))  # 57 degrees
+    held = np.tile(motion.local_quaternions[:1], (60, 1, 1))
+    kept_step, kept_turn = engine.within_the_keys(step, turn, still, held, known, motion.skeleton)
+    body = engine._body_size(motion.skeleton)
+    np.testing.assert_allclose(np.linalg.norm(kept_step, axis=-1), engine.ROOT_STEP_FLOOR * body)
+    np.testing.assert_allclose(engine._angle(kept_turn), engine.TURN_FLOOR)
+    moving_step, moving_turn = engine.within_the_keys(step, turn, motion.root_positions, held, known, motion.skeleton)
+    np.testing.assert_allclose(moving_step[1:9], step[1:9])  # 51 units from key to key: 30 is within that
