@@ -144,8 +144,8 @@ def model_correction(
     model: MotionModel, root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray, scale: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """What the model changes in the first guess: per frame of the take the root's step (T, 3) and each
-    joint's turn after its guessed rotation (T, J, 4), none at known frames, each within what the keys
-    around it move by (:func:`within_the_keys`).
+    joint's turn after its guessed rotation (T, J, 4), none at known frames, the root's within what the
+    keys around it move by (:func:`within_the_keys`).
 
     A take at another frame rate than the model's is filled at the model's rate: each key moves to the
     nearest frame of that rate, and the model's changes there are carried back to the take's frames
@@ -154,38 +154,23 @@ def model_correction(
     return within_the_keys(step, turn, root_positions, local_quaternions, known, model.skeleton)
 
 
-# The model may move the root off the keys' path by at most what the root moves between the keys around it,
-# or this share of the body's size, and turn a joint by at most what it turns between them, or this angle.
+# The model may move the root off the keys' path by at most what the root moves between the keys around a
+# frame, or this share of the body's size. (Bounding joints' turns so, by the turn between the keys, takes
+# the swing out of a walk whose keys catch the legs at the same phase: BN2-MIB L2P 0.37x -> 0.49x at n = 15.)
 ROOT_STEP_FLOOR = 0.05
-TURN_FLOOR = np.radians(10.0)
 
 
 def within_the_keys(step, turn, root_positions, local_quaternions, known, skeleton: Skeleton):
-    """The model's change shortened, frame by frame, to what the keys on either side of the frame move by
-    (root: their distance, or ROOT_STEP_FLOOR of the body's size; each joint: the angle between them, or
-    TURN_FLOOR): the keys give the path, the model may reshape it but not invent travel or a spin the
-    keys do not have (an in-place cycle stays in place)."""
+    """The model's root step shortened, frame by frame, to the distance between the root's keys on either
+    side of the frame, or ROOT_STEP_FLOOR of the body's size: the keys give the path, the model may
+    reshape it but not invent travel the keys do not have (an in-place cycle stays in place)."""
     num_frames = len(known)
-    previous, following = baselines._previous_and_next_keys(known)
-    before, after = np.clip(previous, 0, num_frames - 1), np.clip(following, 0, num_frames - 1)
-    root_path = np.linalg.norm(root_positions[after[:, 0]] - root_positions[before[:, 0]], axis=-1)
+    previous, following = baselines._previous_and_next_keys(known[:, :1])
+    before, after = np.clip(previous[:, 0], 0, num_frames - 1), np.clip(following[:, 0], 0, num_frames - 1)
+    root_path = np.linalg.norm(root_positions[after] - root_positions[before], axis=-1)
     root_limit = np.maximum(root_path, ROOT_STEP_FLOOR * _body_size(skeleton))
     length = np.linalg.norm(step, axis=-1)
-    step = step * np.minimum(1.0, root_limit / np.maximum(length, 1e-12))[:, None]
-
-    joints = np.arange(known.shape[1])
-    between = rotations.quaternion_multiply(
-        rotations.quaternion_invert(local_quaternions[before, joints]), local_quaternions[after, joints]
-    )
-    turn_limit = np.maximum(_angle(between), TURN_FLOOR)
-    axis_angle = rotations.quaternion_to_axis_angle(turn)
-    angle = np.linalg.norm(axis_angle, axis=-1)
-    shortened = np.minimum(1.0, turn_limit / np.maximum(angle, 1e-12))[..., None]
-    return step, rotations.axis_angle_to_quaternion(axis_angle * shortened)
-
-
-def _angle(quaternions: np.ndarray) -> np.ndarray:
-    return 2.0 * np.arccos(np.clip(np.abs(quaternions[..., 0]), 0.0, 1.0))
+    return step * np.minimum(1.0, root_limit / np.maximum(length, 1e-12))[:, None], turn
 
 
 def _body_size(skeleton: Skeleton) -> float:

@@ -301,16 +301,17 @@ def test_gap_messages_say_where_the_gap_is_and_the_limit_at_the_takes_rate():
 
 def test_the_models_change_stays_within_what_the_keys_move_by():
     """An in-place take (the root still at every key) gets no travel from a model that adds some, beyond
-    a twentieth of the body's size; a joint turns by no more than between its keys, or 10 degrees."""
+    a twentieth of the body's size; where the keys travel, the path may bend by as much."""
     motion = make_motion(num_frames=60)
     still = np.tile(motion.root_positions[:1], (60, 1))
     known = every_kth_frame(60, 4, 10)
     step = np.tile([30.0, 0.0, 0.0], (60, 1))
-    turn = np.tile(rotations.axis_angle_to_quaternion(np.array([0.0, 0.0, 1.0])), (60, 4, 1))  # 57 degrees
-    held = np.tile(motion.local_quaternions[:1], (60, 1, 1))
-    kept_step, kept_turn = engine.within_the_keys(step, turn, still, held, known, motion.skeleton)
+    turn = np.tile(rotations.axis_angle_to_quaternion(np.array([0.0, 0.0, 1.0])), (60, 4, 1))
+    kept_step, kept_turn = engine.within_the_keys(step, turn, still, motion.local_quaternions, known, motion.skeleton)
     body = engine._body_size(motion.skeleton)
     np.testing.assert_allclose(np.linalg.norm(kept_step, axis=-1), engine.ROOT_STEP_FLOOR * body)
-    np.testing.assert_allclose(engine._angle(kept_turn), engine.TURN_FLOOR)
-    moving_step, moving_turn = engine.within_the_keys(step, turn, motion.root_positions, held, known, motion.skeleton)
+    np.testing.assert_array_equal(kept_turn, turn)
+    moving_step, _ = engine.within_the_keys(
+        step, turn, motion.root_positions, motion.local_quaternions, known, motion.skeleton
+    )
     np.testing.assert_allclose(moving_step[1:9], step[1:9])  # 51 units from key to key: 30 is within that
