@@ -688,7 +688,8 @@ def fill_and_compare(bpy, rig: DrivenRig, clip: Motion, keyed: np.ndarray, metho
     assert {path.split('"')[1] for path, _ in after} == set(rig.bones)  # bones for no joint are left alone
 
     root_positions, local = rig.read_back(bpy, NUM_FRAMES)
-    expected = engine.fill_motion(clip, keyed, method, data.curves)  # the same curves to fall back on
+    # the same motion, keys and curves to fall back on: what the rig reads is checked against the clip above
+    expected = engine.fill_motion(data.motion, keyed, method, data.curves)
     differences = angles_between(local, expected.local_quaternions)[~keyed]
     np.testing.assert_allclose(root_positions, expected.root_positions, atol=0.1)  # centimetres
     return differences.mean(), differences.max()
