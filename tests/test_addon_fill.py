@@ -474,6 +474,7 @@ def write_long_take(bandai_dir, path, num_frames):
 
 
 @pytest.mark.real_data
+@pytest.mark.slow
 def test_fill_every_gap_of_a_thousand_frame_action(addon, empty_blend, bandai_dir, tmp_path):
     """Every gap of a 1,000-frame action, keys on every 10th frame, with the default method (the shipped
     model): a key on every frame afterwards. How long it takes is the SPEED benchmark's to say

@@ -345,6 +345,7 @@ def test_phase_module_decodes_its_periodic_curves_back_to_the_input_size():
 
 
 # ----- training signal -----
+@pytest.mark.slow
 def test_tiny_model_overfits_one_clip():
     """Under fresh long-transition masks every step (where the first guess, close to interpolation
     there, is far off), the loss on one clip falls tenfold within 1,500 steps."""

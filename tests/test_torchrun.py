@@ -16,6 +16,7 @@ from motionmae_core.training import TrainingConfig
 
 
 @pytest.mark.real_data
+@pytest.mark.slow
 def test_two_processes_pretrain_with_the_phase_loss(bandai_dir, tmp_path, monkeypatch):
     clips = tmp_path / "clips"
     clips.mkdir()

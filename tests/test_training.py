@@ -64,6 +64,7 @@ def test_validation_windows_come_from_held_out_files(clips_dir):
 
 
 @pytest.mark.real_data
+@pytest.mark.slow
 def test_three_stages_write_checkpoints_logs_and_resume(clips_dir, tmp_path):
     out = tmp_path / "run"
     fast = {"checkpoint_every": 4, "validate_every": 3, "warmup_steps": 2}
@@ -110,6 +111,7 @@ def test_three_stages_write_checkpoints_logs_and_resume(clips_dir, tmp_path):
 
 
 @pytest.mark.real_data
+@pytest.mark.slow
 def test_commands_train_a_baseline_decoder_and_refuse_to_overwrite(clips_dir, tmp_path):
     runner = CliRunner()
     common = ["pretrain", "--data", str(clips_dir), "--size", "tiny", "--steps", "3", "--batch-size", "2"]
@@ -139,6 +141,7 @@ def test_add_training_commands_adds_the_train_group():
 
 
 @pytest.mark.real_data
+@pytest.mark.slow
 def test_a_resumed_run_ends_where_the_uninterrupted_run_does(clips_dir, tmp_path, monkeypatch):
     settings = TrainingConfig(steps=2, batch_size=2, validate_every=100)
     training.pretrain(clips_dir, tmp_path / "pre", size="tiny", decoder="K", settings=settings)
@@ -167,6 +170,7 @@ def test_a_resumed_run_ends_where_the_uninterrupted_run_does(clips_dir, tmp_path
 
 
 @pytest.mark.real_data
+@pytest.mark.slow
 def test_human36m_pretrain_then_prediction_finetune(h36m_dir, tmp_path):
     """The same stages on Human3.6M (train S1/S6/S7/S8/S9, validation S11), 35-frame windows, decoder
     K (no phase module needed), fine-tuned on the prediction masks alone; the model runs through
