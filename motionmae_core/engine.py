@@ -161,14 +161,17 @@ ROOT_STEP_FLOOR = 0.05
 
 
 def within_the_keys(step, turn, root_positions, local_quaternions, known, skeleton: Skeleton):
-    """The model's root step shortened, frame by frame, to the distance between the root's keys on either
-    side of the frame, or ROOT_STEP_FLOOR of the body's size: the keys give the path, the model may
-    reshape it but not invent travel the keys do not have (an in-place cycle stays in place)."""
+    """The model's root step shortened, frame by frame between keys, to the distance between the root's
+    keys on either side of the frame, or ROOT_STEP_FLOOR of the body's size: the keys give the path, the
+    model may reshape it but not invent travel the keys do not have (an in-place cycle stays in place)."""
     num_frames = len(known)
     previous, following = baselines._previous_and_next_keys(known[:, :1])
-    before, after = np.clip(previous[:, 0], 0, num_frames - 1), np.clip(following[:, 0], 0, num_frames - 1)
+    previous, following = previous[:, 0], following[:, 0]
+    before, after = np.clip(previous, 0, num_frames - 1), np.clip(following, 0, num_frames - 1)
     root_path = np.linalg.norm(root_positions[after] - root_positions[before], axis=-1)
     root_limit = np.maximum(root_path, ROOT_STEP_FLOOR * _body_size(skeleton))
+    # beyond the outermost keys (a prediction) no key says where the root goes
+    root_limit = np.where((previous >= 0) & (following < num_frames), root_limit, np.inf)
     length = np.linalg.norm(step, axis=-1)
     return step * np.minimum(1.0, root_limit / np.maximum(length, 1e-12))[:, None], turn
 

@@ -315,3 +315,8 @@ def test_the_models_change_stays_within_what_the_keys_move_by():
         step, turn, motion.root_positions, motion.local_quaternions, known, motion.skeleton
     )
     np.testing.assert_allclose(moving_step[1:9], step[1:9])  # 51 units from key to key: 30 is within that
+    # after the last key (a prediction) nothing bounds it
+    beyond = every_kth_frame(60, 4, 10)
+    beyond[-1] = False
+    free_step, _ = engine.within_the_keys(step, turn, still, motion.local_quaternions, beyond, motion.skeleton)
+    np.testing.assert_allclose(free_step[51:], step[51:])
