@@ -3,7 +3,8 @@
 See :mod:`motionmae_core.model.motionmae` for what each step means; this
 module re-does it from the exported weights, in float32, with batched matrix
 products (the only Python loops run over the skeleton's joints in forward
-kinematics, over the blocks, and over slices of long attentions).
+kinematics, over a few windows at a time, over the blocks, and over slices
+of the attention scores).
 """
 
 from __future__ import annotations
@@ -12,37 +13,45 @@ import numpy as np
 
 from .. import rotations
 from ..skeleton import forward_kinematics
-from .layers import ACTIVATIONS, MLP, Attention, LayerNorm, Linear
+from .layers import ACTIVATIONS, MLP, Attention, LayerNorm, Linear, standardise
 from .weights import RuntimeWeights
 
 FEED_FORWARD = (0, 2)  # torch Sequential indices of Linear, GELU, Linear
 THREE_LAYERS = (0, 2, 4)
+# windows through the network together: a window's activations (1,365 tokens of 64 to 128 values) stay in the
+# CPU's cache between layers, where a batch of 32 windows' would not, and its matrix products are large enough
+WINDOWS_PER_PASS = 2
 
 
 class SpaceTimeBlock:
+    """Each layer norm is folded into the layer it feeds (:mod:`.layers`): the tokens go in standardised."""
+
     def __init__(self, parameters, name: str, config, activation):
         self.divided = config.attention == "divided"
         if self.divided:
-            self.temporal_norm = LayerNorm(parameters, f"{name}.temporal_norm")
-            self.temporal_attention = Attention(parameters, f"{name}.temporal_attention", config.heads)
-            self.spatial_norm = LayerNorm(parameters, f"{name}.spatial_norm")
-            self.spatial_attention = Attention(parameters, f"{name}.spatial_attention", config.heads)
+            self.temporal_attention = Attention(
+                parameters, f"{name}.temporal_attention", config.heads, LayerNorm(parameters, f"{name}.temporal_norm")
+            )
+            self.spatial_attention = Attention(
+                parameters, f"{name}.spatial_attention", config.heads, LayerNorm(parameters, f"{name}.spatial_norm")
+            )
         else:
-            self.norm = LayerNorm(parameters, f"{name}.norm")
-            self.attention = Attention(parameters, f"{name}.attention", config.heads)
-        self.mlp_norm = LayerNorm(parameters, f"{name}.mlp_norm")
-        self.mlp = MLP(parameters, f"{name}.mlp", FEED_FORWARD, activation)
+            norm = LayerNorm(parameters, f"{name}.norm")
+            self.attention = Attention(parameters, f"{name}.attention", config.heads, norm)
+        mlp_norm = LayerNorm(parameters, f"{name}.mlp_norm")
+        self.mlp = MLP(parameters, f"{name}.mlp", FEED_FORWARD, activation, mlp_norm)
 
     def __call__(self, tokens: np.ndarray) -> np.ndarray:
+        """Tokens (B, T, J, F), updated in place and returned."""
         b, t, j, f = tokens.shape
         if self.divided:
-            per_joint = self.temporal_norm(tokens).transpose(0, 2, 1, 3).reshape(b * j, t, f)
-            tokens = tokens + self.temporal_attention(per_joint).reshape(b, j, t, f).transpose(0, 2, 1, 3)
-            per_frame = self.spatial_norm(tokens).reshape(b * t, j, f)
-            tokens = tokens + self.spatial_attention(per_frame).reshape(b, t, j, f)
+            tokens += self.temporal_attention(standardise(tokens), axis=1)  # over time, for every joint
+            tokens += self.spatial_attention(standardise(tokens), axis=2)  # over joints, for every frame
         else:
-            tokens = tokens + self.attention(self.norm(tokens).reshape(b, t * j, f)).reshape(b, t, j, f)
-        return tokens + self.mlp(self.mlp_norm(tokens))
+            all_tokens = standardise(tokens).reshape(b, 1, t * j, f)
+            tokens += self.attention(all_tokens, axis=2).reshape(b, t, j, f)
+        tokens += self.mlp(standardise(tokens))
+        return tokens
 
 
 class PrototypeResidualBlock:
@@ -52,11 +61,12 @@ class PrototypeResidualBlock:
         self.norm = LayerNorm(parameters, f"{name}.norm")
 
     def __call__(self, tokens: np.ndarray) -> np.ndarray:
+        """Tokens (B, T, J, F) -> new tokens; the input is changed."""
         temporal_prototype = tokens.mean(axis=1)  # (B, J, F)
         spatial_prototype = tokens.mean(axis=2)  # (B, T, F)
-        return self.norm(
-            tokens + self.temporal_mlp(temporal_prototype)[:, None] + self.spatial_mlp(spatial_prototype)[:, :, None]
-        )
+        tokens += self.temporal_mlp(temporal_prototype)[:, None]
+        tokens += self.spatial_mlp(spatial_prototype)[:, :, None]
+        return self.norm(tokens)
 
 
 class RuntimeModel:
@@ -116,7 +126,14 @@ class RuntimeModel:
         matrices = rotations.quaternion_to_matrix(quaternions)
         _, global_positions = forward_kinematics(matrices, root, self.skeleton)
         rotation_6d = rotations.matrix_to_rotation_6d(matrices)
-        completed_6d, completed_root = self._reconstruct(root, rotation_6d, global_positions.astype(np.float32), known)
+        global_positions = global_positions.astype(np.float32)
+        completed_6d = np.empty_like(rotation_6d)
+        completed_root = np.empty_like(root)
+        for first in range(0, batch, WINDOWS_PER_PASS):
+            part = slice(first, first + WINDOWS_PER_PASS)
+            completed_6d[part], completed_root[part] = self._reconstruct(
+                root[part], rotation_6d[part], global_positions[part], known[part]
+            )
 
         filled = rotations.rotation_6d_to_quaternion(completed_6d)
         # the hemisphere of the value given there (an engine's first guess), for continuous keys
