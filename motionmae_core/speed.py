@@ -1,9 +1,17 @@
 """How fast MotionMAE runs: the SPEED protocol (BENCHMARK.md section 4).
 
-- Inference: one 65-frame window, batch 1, on the CPU, through the torch
-  model's ``complete`` and through the torch-free runtime's (what Blender
-  runs): median milliseconds after warm-up, the model's FLOPs per window
-  (counted from the configuration) and the GFLOP/s that makes.
+- Inference: 65-frame windows at batch 1 and at the engine's batch
+  (``engine.WINDOWS_PER_BATCH``), on the CPU, through the torch model's
+  ``complete`` and through the torch-free runtime's (what Blender runs):
+  median milliseconds per window after warm-up, the two timed in turns so
+  that a busy machine slows both alike; the model's FLOPs per window
+  (counted from the configuration), the GFLOP/s that makes, and against it a
+  large float32 matrix product's GFLOP/s in numpy and in torch, timed in the
+  same run: the machine's practical peak.
+- Fill scaling: seconds and peak memory of ``engine.fill_motion`` with the
+  shipped model (torch-free runtime) on takes of 1,000 / 10,000 / 100,000
+  frames keyed every 10th frame, each in a fresh process (its peak resident
+  memory is the fill's, not the benchmark's).
 - Training: windows per second of optimisation steps (Adam on
   ``MotionMAE.losses``) on batches of the training shape.
 - Blender (optional, needs ``bpy``): seconds to fill every gap of a
@@ -17,8 +25,11 @@ kinematics. Normalisation, activations and softmax are left out, as usual.
 
 from __future__ import annotations
 
+import json
 import os
 import statistics as stats
+import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -28,7 +39,7 @@ import click
 import numpy as np
 import torch
 
-from . import bone_names, export, rotations, rotations_torch, runtime
+from . import bone_names, engine, export, rotations, rotations_torch, runtime
 from .model import masking
 from .model.config import MODEL_SIZES, ModelConfig, model_config
 from .model.motionmae import FEATURES_PER_TOKEN, MotionMAE
@@ -80,36 +91,61 @@ def flops_per_window(config: ModelConfig, num_joints: int) -> int:
 
 
 def median_milliseconds(function, repeats: int, warmup: int) -> float:
+    return interleaved_median_milliseconds([function], repeats, warmup)[0]
+
+
+def interleaved_median_milliseconds(functions, repeats: int, warmup: int) -> list[float]:
+    """Median milliseconds of each function, called in turns: on a shared machine a busy spell then
+    slows them all, and their ratios hold."""
     for _ in range(warmup):
-        function()
-    times = []
+        for function in functions:
+            function()
+    times = [[] for _ in functions]
     for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return 1e3 * stats.median(times)
+        for function, samples in zip(functions, times, strict=True):
+            start = time.perf_counter()
+            function()
+            samples.append(time.perf_counter() - start)
+    return [1e3 * stats.median(samples) for samples in times]
 
 
 @dataclass(frozen=True)
 class InferenceSpeed:
-    torch_ms: float
+    torch_ms: float  # per window
     runtime_ms: float
     flops: int  # per window
+    batch: int = 1
 
     def gflops_per_second(self, milliseconds: float) -> float:
         return self.flops / (milliseconds * 1e6)
 
 
-def inference_speed(model: MotionMAE, repeats: int = 50, warmup: int = 5) -> InferenceSpeed:
-    """Milliseconds per window (batch 1) of the torch model and of its runtime export, on the CPU."""
+def inference_speed(model: MotionMAE, repeats: int = 50, warmup: int = 5, batch: int = 1) -> InferenceSpeed:
+    """Milliseconds per window (of ``batch`` windows a call) of the torch model and of its runtime export,
+    on the CPU, timed in turns."""
     model = model.cpu().eval()
     runtime_model = runtime.model_from_arrays(export.runtime_arrays(model))
-    window = export.check_window(model)
-    return InferenceSpeed(
-        torch_ms=median_milliseconds(lambda: model.complete(*window), repeats, warmup),
-        runtime_ms=median_milliseconds(lambda: runtime_model.complete(*window), repeats, warmup),
-        flops=flops_per_window(model.config, model.skeleton.num_joints),
+    window = tuple(np.repeat(part, batch, axis=0) for part in export.check_window(model))
+    torch_ms, runtime_ms = interleaved_median_milliseconds(
+        [lambda: model.complete(*window), lambda: runtime_model.complete(*window)], repeats, warmup
     )
+    return InferenceSpeed(
+        torch_ms=torch_ms / batch,
+        runtime_ms=runtime_ms / batch,
+        flops=flops_per_window(model.config, model.skeleton.num_joints),
+        batch=batch,
+    )
+
+
+def peak_matmul_gflops(size: int = 1024, repeats: int = 10) -> tuple[float, float]:
+    """GFLOP/s of a (size x size) @ (size x size) float32 matrix product in numpy and in torch, timed in
+    turns: about the most the machine's CPU does at the moment."""
+    rng = np.random.default_rng(0)
+    a, b = (rng.standard_normal((size, size)).astype(np.float32) for _ in range(2))
+    ta, tb = torch.from_numpy(a), torch.from_numpy(b)
+    numpy_ms, torch_ms = interleaved_median_milliseconds([lambda: a @ b, lambda: ta @ tb], repeats, warmup=2)
+    flops = 2 * size**3
+    return flops / (numpy_ms * 1e6), flops / (torch_ms * 1e6)
 
 
 def synthetic_windows(batch: int, frames: int, num_joints: int, generator: torch.Generator):
@@ -197,29 +233,136 @@ def blender_fill(model: MotionMAE, frames: int = 1000, key_every: int = 10):
         blender_addon.unregister()
 
 
-def speed_table(label: str, model: MotionMAE, repeats: int, training_steps: int, threads: int, blender: bool) -> str:
-    inference = inference_speed(model, repeats)
-    training = training_speed(model.config, model.skeleton, steps=training_steps)
+# One fill in a fresh process that never imports torch (as in Blender): argv frames, key_every, model path;
+# prints the fill's seconds, the windows the model ran, and the process's peak resident memory, as JSON.
+FILL_IN_A_FRESH_PROCESS = """
+import json, resource, sys, time
+from pathlib import Path
+import numpy as np
+from motionmae_core import engine, rotations, runtime
+from motionmae_core.skeleton import Motion
+
+frames, key_every = int(sys.argv[1]), int(sys.argv[2])
+model = runtime.load_model(sys.argv[3])
+skeleton = model.skeleton
+rates = np.random.default_rng(0).uniform(0.03, 0.1, (1, skeleton.num_joints, 3))
+mean_pose = rotations.rotation_6d_to_quaternion(model.rotation_mean.astype(np.float64))
+swing = rotations.axis_angle_to_quaternion(0.3 * np.sin(np.arange(frames)[:, None, None] * rates))
+root = model.position_mean[0].astype(np.float64) + np.arange(frames)[:, None] * [1.0, 0.0, 0.0]
+motion = Motion(skeleton, root, rotations.quaternion_multiply(mean_pose, swing), model.frame_time or 1 / 30, "speed")
+known = np.zeros((frames, skeleton.num_joints), dtype=bool)
+known[::key_every] = known[-1] = True
+windows = []
+complete = model.complete
+model.complete = lambda root, quaternions, known: windows.append(len(root)) or complete(root, quaternions, known)
+
+def peak_kb():  # this process's own peak (ru_maxrss keeps the parent's across exec on Linux)
+    status = Path("/proc/self/status")
+    if status.exists():
+        return next(int(line.split()[1]) for line in status.read_text().splitlines() if line.startswith("VmHWM:"))
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // (1024 if sys.platform == "darwin" else 1)
+
+
+before = peak_kb()
+start = time.perf_counter()
+engine.fill_motion(motion, known, model)
+seconds = time.perf_counter() - start
+peak = peak_kb()
+print(json.dumps({"seconds": seconds, "windows": sum(windows), "rss_before_kb": before, "peak_rss_kb": peak}))
+"""
+FILL_SIZES = (1_000, 10_000, 100_000)
+
+
+@dataclass(frozen=True)
+class FillScaling:
+    frames: int
+    seconds: float
+    windows: int  # through the model, the held-out refill's included
+    rss_before_mb: float  # the process with numpy and the model loaded
+    peak_rss_mb: float
+
+
+def fill_scaling(model_path: Path, frames: int, key_every: int = 10) -> FillScaling:
+    """``engine.fill_motion`` with the runtime model of ``model_path`` on a synthetic ``frames``-frame take (the
+    model's mean pose swinging, the root walking) keyed every ``key_every`` frames and on its last, timed in a
+    fresh process."""
+    package_root = str(Path(__file__).resolve().parents[1])
+    environment = {**os.environ, "PYTHONPATH": os.pathsep.join([package_root, os.environ.get("PYTHONPATH", "")])}
+    result = subprocess.run(
+        [sys.executable, "-c", FILL_IN_A_FRESH_PROCESS, str(frames), str(key_every), str(model_path)],
+        capture_output=True, text=True, env=environment, check=False,
+    )  # fmt: skip
+    if result.returncode != 0:
+        raise RuntimeError(f"the {frames}-frame fill failed: {result.stderr.strip()[-2000:]}")
+    values = json.loads(result.stdout.strip().splitlines()[-1])
+    return FillScaling(
+        frames, values["seconds"], values["windows"], values["rss_before_kb"] / 1024, values["peak_rss_kb"] / 1024
+    )
+
+
+def scaling_lines(model_path: Path, sizes) -> list[str]:
+    rows = [fill_scaling(model_path, frames) for frames in sizes]
+    lines = [
+        f"engine.fill_motion, {model_path.name} (torch-free runtime), synthetic take, keys every 10th frame, "
+        "one fresh process per take:",
+        f"{'frames':>9}{'windows':>9}{'seconds':>10}{'ms/window':>11}{'x first':>9}{'RSS before MB':>15}"
+        f"{'peak RSS MB':>13}",
+    ]
+    for row in rows:
+        lines.append(
+            f"{row.frames:>9,}{row.windows:>9,}{row.seconds:>10.2f}{1e3 * row.seconds / max(row.windows, 1):>11.2f}"
+            f"{row.seconds / rows[0].seconds:>9.1f}{row.rss_before_mb:>15.0f}{row.peak_rss_mb:>13.0f}"
+        )
+    return lines
+
+
+def speed_table(
+    label: str,
+    model: MotionMAE,
+    repeats: int,
+    training_steps: int,
+    threads: int,
+    blender: bool,
+    fill_sizes=(),
+    fill_model: Path | None = None,
+) -> str:
     config = model.config
+    batch = engine.WINDOWS_PER_BATCH
+    numpy_peak, torch_peak = peak_matmul_gflops()
+    inference = {1: inference_speed(model, repeats)}
+    inference[batch] = inference_speed(model, max(3, repeats // 10), warmup=1, batch=batch)
+    training = training_speed(config, model.skeleton, steps=training_steps)
+    blas_threads = os.environ.get("OPENBLAS_NUM_THREADS") or os.environ.get("OMP_NUM_THREADS") or "its default"
     lines = [
         f"SPEED: {label}: {config.attention} attention, decoder {config.decoder}, width {config.width}, "
         f"depth {config.depth}, heads {config.heads}, mlp x{config.mlp_ratio}; "
         f"{model.skeleton.num_joints} joints, {config.window_length}-frame windows",
         provenance_line(),
-        f"torch threads {threads}; numpy uses its BLAS's own thread count (OPENBLAS_NUM_THREADS)",
+        f"torch threads {threads}; numpy BLAS threads: {blas_threads} (OPENBLAS_NUM_THREADS / OMP_NUM_THREADS); "
+        f"medians, torch and runtime timed in turns",
         "",
-        f"{'measure':<44}{'value':>12}",
-        f"{'FLOPs per window (matrix products)':<44}{inference.flops / 1e6:>10.1f} M",
-        f"{'torch model, ms per window (batch 1)':<44}{inference.torch_ms:>12.2f}",
-        f"{'runtime (numpy), ms per window (batch 1)':<44}{inference.runtime_ms:>12.2f}",
-        f"{'torch model, GFLOP/s':<44}{inference.gflops_per_second(inference.torch_ms):>12.2f}",
-        f"{'runtime (numpy), GFLOP/s':<44}{inference.gflops_per_second(inference.runtime_ms):>12.2f}",
-        f"{f'training, windows/s (batch {BATCH_SIZE})':<44}{training:>12.1f}",
+        f"{'measure':<48}{'value':>12}",
+        f"{'FLOPs per window (matrix products)':<48}{inference[1].flops / 1e6:>10.1f} M",
+        f"{'float32 1024x1024 matrix product, numpy, GFLOP/s':<48}{numpy_peak:>12.2f}",
+        f"{'float32 1024x1024 matrix product, torch, GFLOP/s':<48}{torch_peak:>12.2f}",
     ]
+    for size, speed in inference.items():
+        lines += [
+            f"{f'torch model, ms per window (batch {size})':<48}{speed.torch_ms:>12.2f}",
+            f"{f'runtime (numpy), ms per window (batch {size})':<48}{speed.runtime_ms:>12.2f}",
+            f"{f'runtime / torch (batch {size})':<48}{speed.runtime_ms / speed.torch_ms:>12.2f}",
+            f"{f'torch model, GFLOP/s (batch {size})':<48}{speed.gflops_per_second(speed.torch_ms):>12.2f}",
+            f"{f'runtime (numpy), GFLOP/s (batch {size})':<48}{speed.gflops_per_second(speed.runtime_ms):>12.2f}",
+        ]
+    lines.append(f"{f'training, windows/s (batch {BATCH_SIZE})':<48}{training:>12.1f}")
     if blender:
         report = blender_fill(model)
-        lines.append(f"{'Blender, fill a 1,000-frame action, s':<44}{report.seconds:>12.2f}")
+        lines.append(f"{'Blender, fill a 1,000-frame action, s':<48}{report.seconds:>12.2f}")
         lines.append(f"  ({report.message()}, keys every 10th frame, runtime model)")
+    if fill_sizes:
+        if fill_model is None:
+            raise click.ClickException("the fill scaling needs the shipped model (motionmae_core/weights/*.npz)")
+        lines += ["", *scaling_lines(fill_model, fill_sizes)]
     return "\n".join(lines)
 
 
@@ -235,10 +378,33 @@ def add_speed_command(group: click.Group) -> None:
     @click.option("--training-steps", default=10, show_default=True, help="Timed optimisation steps.")
     @click.option("--threads", default=2, show_default=True, help="torch's CPU threads.")
     @click.option("--blender", is_flag=True, help="Also time the add-on on a 1,000-frame action (needs bpy).")
-    def bench_speed(checkpoint: Path | None, size: str, repeats: int, training_steps: int, threads: int, blender):
-        """Time inference (torch and the torch-free runtime), training and (with --blender) the add-on: BENCHMARK.md
-        section 4."""
+    @click.option(
+        "--fill-sizes",
+        default=",".join(str(size) for size in FILL_SIZES),
+        show_default=True,
+        help="Take lengths (frames) of the fill scaling table; empty: none.",
+    )
+    @click.option("--skip-100k", is_flag=True, help="Leave the 100,000-frame take out of the fill scaling table.")
+    def bench_speed(
+        checkpoint: Path | None,
+        size: str,
+        repeats: int,
+        training_steps: int,
+        threads: int,
+        blender: bool,
+        fill_sizes: str,
+        skip_100k: bool,
+    ):
+        """Time inference (torch and the torch-free runtime), training, fills of growing takes and (with
+        --blender) the add-on: BENCHMARK.md section 4."""
         torch.set_num_threads(threads)
+        try:
+            sizes = [int(size) for size in fill_sizes.replace(" ", "").split(",") if size]
+        except ValueError as error:
+            raise click.BadParameter(
+                f"not a list of frame counts: {fill_sizes!r}", param_hint="--fill-sizes"
+            ) from error
+        sizes = [size for size in sizes if not (skip_100k and size >= 100_000)]
         if checkpoint is not None:
             from .checkpoint import load_model
 
@@ -250,6 +416,9 @@ def add_speed_command(group: click.Group) -> None:
             torch.manual_seed(0)
             model, label = MotionMAE(model_config(size), benchmark_skeleton()).eval(), f"{size} (random weights)"
         try:
-            click.echo(speed_table(label, model, repeats, training_steps, threads, blender))
+            table = speed_table(
+                label, model, repeats, training_steps, threads, blender, sizes, engine.shipped_model_path()
+            )
         except ImportError as error:
             raise click.ClickException(f"--blender needs bpy and the add-on: {error}") from error
+        click.echo(table)
