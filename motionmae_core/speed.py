@@ -366,6 +366,15 @@ def speed_table(
     return "\n".join(lines)
 
 
+def fill_sizes_option(text: str, skip_100k: bool = False) -> list[int]:
+    """--fill-sizes ("1000,10000") as frame counts, those of 100,000 frames or more left out with --skip-100k."""
+    try:
+        sizes = [int(size) for size in text.replace(" ", "").split(",") if size]
+    except ValueError as error:
+        raise click.BadParameter(f"not a list of frame counts: {text!r}", param_hint="--fill-sizes") from error
+    return [size for size in sizes if not (skip_100k and size >= 100_000)]
+
+
 def add_speed_command(group: click.Group) -> None:
     @group.command("bench-speed")
     @click.option(
@@ -398,13 +407,7 @@ def add_speed_command(group: click.Group) -> None:
         """Time inference (torch and the torch-free runtime), training, fills of growing takes and (with
         --blender) the add-on: BENCHMARK.md section 4."""
         torch.set_num_threads(threads)
-        try:
-            sizes = [int(size) for size in fill_sizes.replace(" ", "").split(",") if size]
-        except ValueError as error:
-            raise click.BadParameter(
-                f"not a list of frame counts: {fill_sizes!r}", param_hint="--fill-sizes"
-            ) from error
-        sizes = [size for size in sizes if not (skip_100k and size >= 100_000)]
+        sizes = fill_sizes_option(fill_sizes, skip_100k)
         if checkpoint is not None:
             from .checkpoint import load_model
 

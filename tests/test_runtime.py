@@ -147,6 +147,72 @@ def test_erf_is_accurate_to_float32():
     assert layers.erf(x.astype(np.float32)).dtype == np.float32
 
 
+def test_gelu_through_exp_equals_the_tanh_form_everywhere():
+    x = np.concatenate([np.linspace(-12.0, 12.0, 20_001), [-1e4, -100.0, 100.0, 1e4]])
+    expected = 0.5 * x * (1.0 + np.tanh(math.sqrt(2.0 / math.pi) * (x + 0.044715 * x**3)))
+    with np.errstate(over="raise", invalid="raise", divide="raise"):  # exp overflows by design, silently
+        actual = layers.gelu_tanh(x.astype(np.float32))
+    assert actual.dtype == np.float32 and np.isfinite(actual).all()
+    assert np.abs(actual - expected).max() <= 2e-6 * np.maximum(1.0, np.abs(expected)).max()
+    assert np.all(np.abs(actual - expected) <= 1e-6 * np.maximum(1.0, np.abs(expected)))
+
+
+def reference_attention(attention_parameters, name, tokens, heads):
+    """softmax(q k^T / sqrt(d)) v over axis 1 of (N, L, F), in float64, from the torch layout of the weights."""
+
+    def linear(part, x):
+        return (
+            x @ attention_parameters[f"{name}.{part}.weight"].T.astype(np.float64)
+            + attention_parameters[f"{name}.{part}.bias"]
+        )
+
+    n, length, width = tokens.shape
+    size = width // heads
+    q, k, v = (linear(part, tokens).reshape(n, length, heads, size).transpose(0, 2, 1, 3) for part in "qkv")
+    scores = q @ k.transpose(0, 1, 3, 2) / math.sqrt(size)
+    scores = np.exp(scores - scores.max(-1, keepdims=True))
+    weights = scores / scores.sum(-1, keepdims=True)
+    return linear("o", (weights @ v).transpose(0, 2, 1, 3).reshape(n, length, width))
+
+
+@pytest.mark.parametrize("scale", (1.0, 40.0))  # 40: scores far past exp's float32 range, softmax redone stably
+def test_attention_along_either_axis_equals_softmax_attention(scale):
+    rng = np.random.default_rng(0)
+    width, heads = 16, 2
+    parameters = {}
+    for part in "qkvo":
+        parameters[f"a.{part}.weight"] = (rng.standard_normal((width, width)) / 4).astype(np.float32)
+        parameters[f"a.{part}.bias"] = (rng.standard_normal(width) / 4).astype(np.float32)
+    parameters["a.q.weight"] *= np.float32(scale)
+    renamed = {
+        name.replace(".q.", ".query.").replace(".k.", ".key.").replace(".v.", ".value.").replace(".o.", ".output."): a
+        for name, a in parameters.items()
+    }
+    attention = layers.Attention(renamed, "a", heads)
+    tokens = rng.standard_normal((2, 7, 5, width)).astype(np.float32)  # (B, X, Y, F)
+    with np.errstate(over="raise", invalid="raise", divide="raise"):  # an overflow is redone, silently
+        over_x = attention(tokens, axis=1)
+        over_y = attention(tokens, axis=2)
+    expected_x = reference_attention(parameters, "a", tokens.transpose(0, 2, 1, 3).reshape(10, 7, width), heads)
+    expected_y = reference_attention(parameters, "a", tokens.reshape(14, 5, width), heads)
+    tolerance = 1e-4 * scale
+    assert np.abs(over_x - expected_x.reshape(2, 5, 7, width).transpose(0, 2, 1, 3)).max() < tolerance
+    assert np.abs(over_y - expected_y.reshape(2, 7, 5, width)).max() < tolerance
+
+
+@pytest.mark.real_data
+def test_a_batch_fills_as_its_windows_one_by_one(real_windows, tmp_path):
+    """Windows go through the network a few at a time (network.WINDOWS_PER_PASS): none sees another."""
+    model = runtime.model_from_arrays(export.runtime_arrays(real_model(real_windows, attention="joint")))
+    known = known_masks(len(real_windows), real_windows.skeleton.num_joints)["keyframes"][:5]
+    root, quaternions = real_windows.root_positions[:5], real_windows.local_quaternions[:5]
+    together = model.complete(root, quaternions, known)
+    for index in range(5):
+        alone = model.complete(root[index : index + 1], quaternions[index : index + 1], known[index : index + 1])
+        assert np.abs(alone[1][0] - together[1][index]).max() < 1e-6
+        assert np.abs(alone[0][0] - together[0][index]).max() < 1e-4
+
+
 @pytest.mark.real_data
 def test_shorter_windows_and_bad_shapes(real_windows, tmp_path):
     model = real_model(real_windows)

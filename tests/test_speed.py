@@ -9,7 +9,7 @@ from click.testing import CliRunner
 from torch.nn.attention import SDPBackend, sdpa_kernel
 from torch.utils.flop_counter import FlopCounterMode
 
-from motionmae_core import export, speed
+from motionmae_core import engine, export, speed
 from motionmae_core.model import MotionMAE, model_config
 from motionmae_core.model.config import ATTENTION_KINDS
 
@@ -44,12 +44,24 @@ def test_inference_and_training_speeds_are_measured():
         inference.flops / inference.runtime_ms / 1e6
     )
     assert speed.training_speed(model.config, model.skeleton, batch_size=4, steps=2, warmup=1) > 0
+    batched = speed.inference_speed(model, repeats=2, warmup=1, batch=3)
+    assert batched.batch == 3 and batched.torch_ms > 0 and batched.runtime_ms > 0
+    numpy_peak, torch_peak = speed.peak_matmul_gflops(size=128, repeats=2)
+    assert numpy_peak > 0 and torch_peak > 0
+
+
+def test_fill_scaling_fills_in_a_fresh_process_and_measures_its_memory():
+    row = speed.fill_scaling(engine.shipped_model_path(), frames=80)
+    # windows every quarter window and one on each of the 8 gaps, then the held-out refill's
+    assert row.frames == 80 and row.windows >= 2 and row.seconds > 0
+    assert 0 < row.rss_before_mb <= row.peak_rss_mb < 1024  # this process's own, not the parent's (torch)
 
 
 def test_bench_speed_command_prints_config_commit_and_hardware():
     group = click.Group()
     speed.add_speed_command(group)
     arguments = ["bench-speed", "--size", "tiny", "--repeats", "2", "--training-steps", "1", "--threads", "1"]
+    arguments += ["--fill-sizes", "70,140"]
     result = CliRunner().invoke(group, arguments)
     assert result.exit_code == 0, result.output
     for expected in (
@@ -59,10 +71,23 @@ def test_bench_speed_command_prints_config_commit_and_hardware():
         "hardware: ",
         "torch threads 1",
         "FLOPs per window",
-        "runtime (numpy), ms per window",
+        "runtime (numpy), ms per window (batch 1)",
+        "runtime (numpy), ms per window (batch 32)",
+        "runtime / torch (batch 32)",
+        "1024x1024 matrix product, numpy, GFLOP/s",
         "training, windows/s",
+        "peak RSS MB",
     ):
         assert expected in result.output
+    assert [line.split()[0] for line in result.output.splitlines()[-2:]] == ["70", "140"]
+
+
+def test_fill_sizes_option():
+    assert speed.fill_sizes_option("1000, 10000,100000") == [1000, 10000, 100000]
+    assert speed.fill_sizes_option("1000,10000,100000", skip_100k=True) == [1000, 10000]
+    assert speed.fill_sizes_option("") == []
+    with pytest.raises(click.BadParameter, match="frame counts"):
+        speed.fill_sizes_option("1k")
 
 
 @pytest.mark.blender

@@ -167,8 +167,9 @@ class Attention:
 def _attend(query, key_transposed, value_and_ones, out) -> None:
     """softmax(query key^T) value into ``out``; ``value_and_ones`` ends in a column of ones."""
     scores = query @ key_transposed
-    np.exp(scores, out=scores)
-    weighted = scores @ value_and_ones
+    with np.errstate(over="ignore", invalid="ignore"):  # what overflows is redone below
+        np.exp(scores, out=scores)
+        weighted = scores @ value_and_ones
     sums = weighted[..., -1:]
     low, high = SOFTMAX_SUM_RANGE
     if not (sums.min() > low and sums.max() < high):  # NaN fails too
