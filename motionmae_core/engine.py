@@ -8,9 +8,17 @@ keys and damped extrapolation beyond them (the guess the model corrects,
 length, each put in the canonical frame of that guess (:mod:`.framing`), and
 the windows are blended where they overlap. Known values come back bit-identical.
 
+What the model changes in the guess is kept only as far as the take supports it:
+a take at another frame rate is filled at the model's (:func:`model_correction`),
+the root stays within the path its keys give (:func:`within_the_keys`), and the
+take is filled once more with every other key left out, to see whether the model
+beats the guess there (:func:`held_out_evidence`); where it does not, the result
+leans towards the caller's fallback (the curves an animator already has) or the guess.
+
 This module runs inside Blender, so it imports numpy only; a model is any
 object with ``window_length``, ``skeleton`` and
-``complete(root_positions, local_quaternions, known)`` on numpy batches.
+``complete(root_positions, local_quaternions, known)`` on numpy batches, and
+optionally ``frame_time`` (seconds per frame of its training data).
 """
 
 from __future__ import annotations
