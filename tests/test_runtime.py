@@ -209,8 +209,9 @@ def test_a_batch_fills_as_its_windows_one_by_one(real_windows, tmp_path):
     together = model.complete(root, quaternions, known)
     for index in range(5):
         alone = model.complete(root[index : index + 1], quaternions[index : index + 1], known[index : index + 1])
-        assert np.abs(alone[1][0] - together[1][index]).max() < 1e-6
-        assert np.abs(alone[0][0] - together[0][index]).max() < 1e-4
+        # float32 matrix products of other shapes round differently (more so with several BLAS threads)
+        assert np.abs(alone[1][0] - together[1][index]).max() < 1e-5
+        assert np.abs(alone[0][0] - together[0][index]).max() < 1e-3
 
 
 @pytest.mark.real_data
