@@ -175,6 +175,13 @@ def rigs_dev_dir(data_cache):
     return path
 
 
+def skip_where_blender_crashes_at_exit(bpy, what: str) -> None:
+    """bpy 4.2 as a Python module dies with a segmentation fault when the interpreter exits after its glTF
+    importer or Rigify has run (every test passes, the process then exits with 139): these run on 5.0."""
+    if bpy.app.version < (4, 4, 0):
+        pytest.skip(f"{what} crashes bpy {bpy.app.version_string} at interpreter exit; tested on bpy 5.0")
+
+
 @pytest.mark.blender
 @pytest.mark.real_data
 @pytest.mark.parametrize("filename", RIGS_DEV)
@@ -182,12 +189,15 @@ def test_detect_bone_map_on_the_rigs_of_rigs_dev(addon, empty_blend, rigs_dev_di
     path = rigs_dev_dir / filename
     if not path.exists():
         pytest.skip(f"{path} absent")
+    if path.suffix == ".glb":
+        skip_where_blender_crashes_at_exit(empty_blend, "the glTF importer")
     found, _ = detected_map(empty_blend, import_rig(empty_blend, path))
     assert found == RIGS_DEV[filename]
 
 
 @pytest.mark.blender
 def test_detect_bone_map_on_rigifys_metarig_and_generated_rig(addon, empty_blend):
+    skip_where_blender_crashes_at_exit(empty_blend, "Rigify")
     metarig, rig = rigify_rigs(empty_blend)
     assert detected_map(empty_blend, metarig) == (RIGIFY_METARIG, [])
     assert detected_map(empty_blend, rig) == (RIGIFY_GENERATED, [])
@@ -199,6 +209,7 @@ def test_a_deform_only_rigify_copy_gives_a_map_and_a_clear_message(addon, empty_
     from blender_addon import fill
 
     bpy = empty_blend
+    skip_where_blender_crashes_at_exit(bpy, "Rigify")
     _, rig = rigify_rigs(bpy)
     copy = deform_only_copy(bpy, rig)
     assert len([bone for bone in copy.data.bones if bone.parent is None]) > 1
