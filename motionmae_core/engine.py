@@ -23,6 +23,7 @@ optionally ``frame_time`` (seconds per frame of its training data).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -36,6 +37,7 @@ BASELINES = {"interpolation": baselines.interpolate_between_keys, "zero_velocity
 # models are trained with the facing taken at the last of 10 context frames (BENCHMARK.md)
 REFERENCE_FRAME = 9
 WINDOWS_PER_BATCH = 32
+Progress = Callable[[int], None]  # told how many windows a batch of the model has just filled
 
 
 class FillError(ValueError):
@@ -77,14 +79,18 @@ def load_model(path) -> MotionModel:
 
 
 def fill_motion(
-    motion: Motion, known: np.ndarray, method: str | MotionModel = "interpolation", fallback: Motion | None = None
+    motion: Motion,
+    known: np.ndarray,
+    method: str | MotionModel = "interpolation",
+    fallback: Motion | None = None,
+    progress: Progress | None = None,
 ) -> Motion:
     """Completes ``motion`` where ``known`` (T, J) is False.
 
     With a model, ``fallback`` is the motion the keys already give (Blender's curves through the
     animator's keys); where the model does worse than the first guess on keys held out of the take
     (:func:`held_out_weights`), the result leans that way, towards the fallback or, without one,
-    the first guess."""
+    the first guess. ``progress`` is called with the number of windows each batch of the model filled."""
     known = np.asarray(known, dtype=bool)
     if known.shape != motion.local_quaternions.shape[:2]:
         raise FillError(f"known mask has shape {known.shape}, the motion has {motion.local_quaternions.shape[:2]}")
@@ -96,7 +102,7 @@ def fill_motion(
         root_positions, local_quaternions = BASELINES[method](motion.root_positions, motion.local_quaternions, known)
     else:
         _check_skeleton(method.skeleton, motion.skeleton)
-        root_positions, local_quaternions = _fill_with_model(method, motion, known, fallback)
+        root_positions, local_quaternions = _fill_with_model(method, motion, known, fallback, progress)
 
     local_quaternions = _continuous_signs(local_quaternions, known)
     local_quaternions = np.where(known[..., None], motion.local_quaternions, local_quaternions)
@@ -122,16 +128,16 @@ def frame_scale(model: MotionModel, frame_time: float) -> float:
     return model_frame_time / frame_time
 
 
-def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fallback: Motion | None):
+def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fallback: Motion | None, progress=None):
     """The first guess at the take's rate, corrected by the model at its own rate, as far as the held-out
     keys say the correction helps."""
     scale = frame_scale(model, motion.frame_time)
     roots, quaternions = motion.root_positions, motion.local_quaternions
     guess_roots, guess_quaternions = baselines.first_guess(roots, quaternions, known, scale)
-    root_step, turns = model_correction(model, roots, quaternions, known, scale)
+    root_step, turns = model_correction(model, roots, quaternions, known, scale, progress)
     corrected_roots = guess_roots + root_step
     corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
-    evidence = held_out_evidence(model, motion, known, scale)
+    evidence = held_out_evidence(model, motion, known, scale, progress)
     unknown = ~known.all(axis=1)
     root_weight, pose_weight = 1.0, 1.0
     if evidence is not None and unknown.any():
@@ -149,7 +155,12 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fall
 
 
 def model_correction(
-    model: MotionModel, root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray, scale: float
+    model: MotionModel,
+    root_positions: np.ndarray,
+    local_quaternions: np.ndarray,
+    known: np.ndarray,
+    scale: float,
+    progress: Progress | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """What the model changes in the first guess: per frame of the take the root's step (T, 3) and each
     joint's turn after its guessed rotation (T, J, 4), none at known frames, the root's within what the
@@ -158,7 +169,7 @@ def model_correction(
     A take at another frame rate than the model's is filled at the model's rate: each key moves to the
     nearest frame of that rate, and the model's changes there are carried back to the take's frames
     by interpolation, so the keys' own curve between keys keeps the take's timing."""
-    step, turn = _model_change(model, root_positions, local_quaternions, known, scale)
+    step, turn = _model_change(model, root_positions, local_quaternions, known, scale, progress)
     return within_the_keys(step, turn, root_positions, local_quaternions, known, model.skeleton)
 
 
@@ -192,10 +203,10 @@ def _body_size(skeleton: Skeleton) -> float:
     return float(length.max())
 
 
-def _model_change(model, root_positions, local_quaternions, known, scale):
+def _model_change(model, root_positions, local_quaternions, known, scale, progress=None):
     num_frames = len(known)
     if scale == 1.0:
-        filled_roots, filled_quaternions = _fill_windows(model, root_positions, local_quaternions, known)
+        filled_roots, filled_quaternions = _fill_windows(model, root_positions, local_quaternions, known, progress)
         guess_roots, guess_quaternions = baselines.first_guess(root_positions, local_quaternions, known)
         return _difference(guess_roots, guess_quaternions, filled_roots, filled_quaternions, known)
 
@@ -218,7 +229,7 @@ def _model_change(model, root_positions, local_quaternions, known, scale):
         local_quaternions[np.maximum(source, 0), np.arange(known.shape[1])],
         resampled_quaternions,
     )
-    filled_roots, filled_quaternions = _fill_windows(model, model_roots, model_quaternions, model_known)
+    filled_roots, filled_quaternions = _fill_windows(model, model_roots, model_quaternions, model_known, progress)
     guess_roots, guess_quaternions = baselines.first_guess(model_roots, model_quaternions, model_known)
     step, turn = _difference(guess_roots, guess_quaternions, filled_roots, filled_quaternions, model_known)
     step, turn = _resample(step, turn, np.arange(num_frames) / scale)
@@ -316,7 +327,9 @@ class HeldOutEvidence:
         return min(share, LARGEST_CHANGE * guess_error / mean_change)
 
 
-def held_out_evidence(model: MotionModel, motion: Motion, known: np.ndarray, scale: float) -> HeldOutEvidence | None:
+def held_out_evidence(
+    model: MotionModel, motion: Motion, known: np.ndarray, scale: float, progress: Progress | None = None
+) -> HeldOutEvidence | None:
     """The model's fill of the take with every other key left out, scored on those keys (None where no
     key can be left out)."""
     held_out = held_out_keys(known, (model.window_length - 2) * scale)
@@ -330,7 +343,7 @@ def held_out_evidence(model: MotionModel, motion: Motion, known: np.ndarray, sca
     thinned = known & ~held_out[:, None]
     roots, quaternions = motion.root_positions, motion.local_quaternions
     guess_roots, guess_quaternions = baselines.first_guess(roots, quaternions, thinned, scale)
-    step, turns = model_correction(model, roots, quaternions, thinned, scale)
+    step, turns = model_correction(model, roots, quaternions, thinned, scale, progress)
     frames = held_out
     model_quaternions = rotations.quaternion_multiply(guess_quaternions[frames], turns[frames])
     guess_pose = _pose(motion.skeleton, guess_quaternions[frames])
@@ -407,7 +420,7 @@ def _window_starts(known: np.ndarray, window: int) -> np.ndarray:
     return np.unique(starts)
 
 
-def _fill_windows(model: MotionModel, root_positions, local_quaternions, known):
+def _fill_windows(model: MotionModel, root_positions, local_quaternions, known, progress=None):
     """The model over the whole clip in overlapping windows of its length, blended."""
     num_frames, num_joints = known.shape
     window = model.window_length
@@ -446,6 +459,8 @@ def _fill_windows(model: MotionModel, root_positions, local_quaternions, known):
         window_quaternions = window_quaternions.copy()
         window_quaternions[..., 0, :] = canonical_root_rotations
         roots, quaternions = model.complete(canonical_roots, window_quaternions, known_padded[frames])
+        if progress is not None:
+            progress(len(batch_starts))
         roots, root_rotations = framing.undo_transform(roots, quaternions[..., 0, :], offset, turn)
         quaternions[..., 0, :] = root_rotations
         for k, start in enumerate(batch_starts):

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from . import engine
 from .bvh import parse_bvh, read_bvh, write_bvh
@@ -115,7 +116,9 @@ def run_fill_job(
     as they were and no half-written file or temporary folder behind.
     """
     known = np.repeat(known_frames[:, None], motion.skeleton.num_joints, axis=1)
-    filled = engine.fill_motion(motion, known, model)
+    # a long take runs the model over thousands of windows: count them as they are filled
+    with tqdm(desc=f"filling {motion.name or 'the take'}", unit="window", disable=isinstance(model, str)) as bar:
+        filled = engine.fill_motion(motion, known, model, progress=bar.update)
     interpolated = engine.fill_motion(motion, known, "interpolation")
     _check_finite(filled, label)
     targets = output_paths(motion, output_dir)

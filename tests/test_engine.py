@@ -320,3 +320,20 @@ def test_the_models_change_stays_within_what_the_keys_move_by():
     beyond[-1] = False
     free_step, _ = engine.within_the_keys(step, turn, still, motion.local_quaternions, beyond, motion.skeleton)
     np.testing.assert_allclose(free_step[51:], step[51:])
+
+
+def test_progress_counts_every_window_the_model_fills():
+    motion = make_motion(num_frames=300)
+    known = every_kth_frame(300, 4, 10)
+    model = EchoModel(motion.skeleton)
+    counts = []
+    original = model.complete
+
+    def counting(root_positions, local_quaternions, known_windows):
+        counts.append(len(root_positions))
+        return original(root_positions, local_quaternions, known_windows)
+
+    model.complete = counting
+    told = []
+    engine.fill_motion(motion, known, model, progress=told.append)
+    assert told == counts and sum(told) > 1  # the fill's windows and the held-out refill's
