@@ -32,6 +32,7 @@ CORE_MODULES = (
     "bvh.py",
     "retarget.py",
     "bone_names.py",
+    "stopping.py",
 )
 CORE_PACKAGES = ("runtime", "weights")
 # bpy code of the benchmarks, not of the add-on

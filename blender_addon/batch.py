@@ -23,9 +23,7 @@ import argparse
 import contextlib
 import importlib
 import os
-import signal
 import sys
-import threading
 from pathlib import Path
 
 import bpy
@@ -34,18 +32,10 @@ import numpy as np
 from . import core, fill, keys, register, unregister
 
 bvh = importlib.import_module(f"{core.PACKAGE}.bvh")
+stopping = importlib.import_module(f"{core.PACKAGE}.stopping")
 
 # how a .blend file starts: uncompressed, zstd-compressed (Blender 3.0 and later), gzip-compressed (older)
 BLEND_MAGICS = (b"BLENDER", b"\x28\xb5\x2f\xfd", b"\x1f\x8b")
-STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
-
-
-class Stopped(Exception):
-    """A SIGTERM or SIGHUP arrived while the command ran; the target file is as it was."""
-
-    def __init__(self, signal_number: int):
-        super().__init__(f"stopped by {signal.Signals(signal_number).name}; nothing was saved")
-        self.signal_number = signal_number
 
 
 def _positive_int(text: str) -> int:
@@ -199,7 +189,7 @@ def _save(path: Path) -> None:
     """Saves the open file as ``path`` through a temporary file beside it, read back before it replaces ``path``."""
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        with _stop_signals_raise():
+        with stopping.signals_raise("nothing was saved"):
             try:
                 _save_mainfile(temporary)
             except RuntimeError as error:  # e.g. no space left on the disk
@@ -228,24 +218,6 @@ def _check_saved(temporary: Path, path: Path) -> None:
             pass
     except OSError as error:
         raise fill.MotionMAEError(f"{failed}: {_blender_reason(error)}") from None
-
-
-@contextlib.contextmanager
-def _stop_signals_raise():
-    """Within it, SIGTERM and SIGHUP raise :class:`Stopped`, so that ``finally`` blocks remove temporary files."""
-    if threading.current_thread() is not threading.main_thread():  # only the main thread may set handlers
-        yield
-        return
-
-    def stop(signal_number, frame):
-        raise Stopped(signal_number)
-
-    previous = {number: signal.signal(number, stop) for number in STOP_SIGNALS}
-    try:
-        yield
-    finally:
-        for number, handler in previous.items():
-            signal.signal(number, signal.SIG_DFL if handler is None else handler)
 
 
 def run(args: argparse.Namespace) -> fill.FillReport:
@@ -282,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     except fill.MotionMAEError as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
-    except Stopped as stop:
+    except stopping.Stopped as stop:
         print(f"error: {stop}", file=sys.stderr)
         return 128 + stop.signal_number
     print(f"{report.message()}; saved {args.input if args.in_place else args.output}")

@@ -12,7 +12,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from . import benchmark, engine, example, export, fill_job, prediction, rotations, speed, training, windows
+from . import benchmark, engine, example, export, fill_job, prediction, rotations, speed, stopping, training, windows
 from .windows import DATASETS
 
 
@@ -141,13 +141,13 @@ def _write_json(path: Path, value) -> None:
             staged.write_text(text)
             if staged.read_text() != text:
                 raise OSError(f"writing {path} failed (a full disk?)")
-    except fill_job.Terminated as stop:
+    except stopping.Stopped as stop:
         _exit_stopped(stop)
     except OSError as error:
         raise click.ClickException(f"cannot write {path}: {error}") from error
 
 
-def _exit_stopped(stop: fill_job.Terminated):
+def _exit_stopped(stop: stopping.Stopped):
     """The exit of a process ended by a signal: 128 + its number, as a shell reports it."""
     click.echo(f"Error: {stop}", err=True)
     raise SystemExit(128 + stop.signal_number)
@@ -197,7 +197,7 @@ def fill(take: Path | None, key_spec: str, model_path: Path | None, interpolatio
             truth = True
         label = "interpolation" if interpolation else "MotionMAE"
         result = fill_job.run_fill_job(motion, known_frames, model, output_dir, label=label, truth=truth)
-    except fill_job.Terminated as stop:
+    except stopping.Stopped as stop:
         _exit_stopped(stop)
     except (OSError, ValueError) as error:  # bad files, key specs and fills all say what went wrong
         raise click.ClickException(str(error)) from error
@@ -247,7 +247,7 @@ def pack(data_dir: Path, pack_path: Path, split: str, dataset: str | None):
         with _staged_file(pack_path) as staged:
             _check_pack(windows.write_clip_pack(data_dir, staged, split, dataset))
         written = pack_path
-    except fill_job.Terminated as stop:
+    except stopping.Stopped as stop:
         _exit_stopped(stop)
     except (OSError, ValueError) as error:  # unreadable or bad BVH files, a full disk
         raise click.ClickException(str(error)) from error

@@ -11,16 +11,14 @@ import contextlib
 import os
 import re
 import shutil
-import signal
 import tempfile
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from . import engine
+from . import engine, stopping
 from .bvh import parse_bvh, read_bvh, write_bvh
 from .plots import plot_fill
 from .skeleton import Motion
@@ -68,17 +66,6 @@ class FillJobResult:
     blend: Path | None
     filled_frames: int
     method: str
-
-
-class Terminated(Exception):
-    """The process was told to stop (SIGTERM, SIGHUP) while it wrote; what it had half-written is gone."""
-
-    def __init__(self, signal_number: int):
-        super().__init__(f"stopped by {signal.Signals(signal_number).name}; nothing was written")
-        self.signal_number = signal_number
-
-
-STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
 
 
 def output_paths(motion: Motion, output_dir: Path) -> tuple[Path, Path, Path]:
@@ -155,11 +142,11 @@ def _check_finite(motion: Motion, label: str) -> None:
 @contextlib.contextmanager
 def staging_folder(output_dir: Path, prefix: str = ".motionmae-fill-"):
     """A hidden folder inside ``output_dir`` (made if need be) that is removed, whatever happens, on leaving;
-    folders made for it are removed too if the job fails. SIGTERM and SIGHUP raise :class:`Terminated` inside."""
+    folders made for it are removed too if the job fails. SIGTERM and SIGHUP raise :class:`.stopping.Stopped` inside."""
     created = _make_folders(output_dir)
     succeeded = False
     try:
-        with stop_signals_raise():
+        with stopping.signals_raise("nothing was written"):
             staging = Path(tempfile.mkdtemp(prefix=prefix, dir=output_dir))
             try:
                 yield staging
@@ -183,24 +170,6 @@ def _make_folders(folder: Path) -> list[Path]:
     for path in missing:
         path.mkdir(exist_ok=True)
     return missing
-
-
-@contextlib.contextmanager
-def stop_signals_raise():
-    """Within it, SIGTERM and SIGHUP raise :class:`Terminated`, so that ``finally`` blocks clean up."""
-    if threading.current_thread() is not threading.main_thread():  # only the main thread may set handlers
-        yield
-        return
-
-    def stop(signal_number, frame):
-        raise Terminated(signal_number)
-
-    previous = {number: signal.signal(number, stop) for number in STOP_SIGNALS}
-    try:
-        yield
-    finally:
-        for number, handler in previous.items():
-            signal.signal(number, signal.SIG_DFL if handler is None else handler)
 
 
 def _check_written_bvh(path: Path, num_frames: int) -> None:
