@@ -89,7 +89,7 @@ def fill_motion(
 
     With a model, ``fallback`` is the motion the keys already give (Blender's curves through the
     animator's keys); where the model does worse than the first guess on keys held out of the take
-    (:func:`held_out_weights`), the result leans that way, towards the fallback or, without one,
+    (:func:`held_out_evidence`), the result leans that way, towards the fallback or, without one,
     the first guess. ``progress`` is called with the number of windows each batch of the model filled."""
     known = np.asarray(known, dtype=bool)
     if known.shape != motion.local_quaternions.shape[:2]:
@@ -359,12 +359,6 @@ def held_out_evidence(
     )
 
 
-def held_out_weights(model: MotionModel, motion: Motion, known: np.ndarray, scale: float) -> tuple[float, float]:
-    """The shares of the model's correction (root position, pose) the held-out keys support, 1 without any."""
-    evidence = held_out_evidence(model, motion, known, scale)
-    return (1.0, 1.0) if evidence is None else (evidence.root_share, evidence.pose_share)
-
-
 def _pose(skeleton: Skeleton, local_quaternions: np.ndarray) -> np.ndarray:
     """Joint positions relative to the root (N, J, 3)."""
     return forward_kinematics_quaternion(local_quaternions, np.zeros((len(local_quaternions), 3)), skeleton)[1]
@@ -392,16 +386,7 @@ def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: 
 
 def _gap_lengths(unknown: np.ndarray) -> np.ndarray:
     """(T,) the length of the run of frames with any unknown joint that each frame lies in (0 outside)."""
-    frame_unknown = unknown.any(axis=1)
-    lengths = np.zeros(len(frame_unknown), dtype=np.int64)
-    start = None
-    for frame, value in enumerate(np.append(frame_unknown, False)):
-        if value and start is None:
-            start = frame
-        elif not value and start is not None:
-            lengths[start:frame] = frame - start
-            start = None
-    return lengths
+    return _gap_lengths_per_joint(~unknown.any(axis=1, keepdims=True))[:, 0]
 
 
 def _window_starts(known: np.ndarray, window: int) -> np.ndarray:

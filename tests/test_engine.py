@@ -235,7 +235,8 @@ def test_a_correction_that_misses_the_held_out_keys_is_mostly_left_out():
     known = every_kth_frame(170, 4, 10)  # 18 keyed frames: keys 10, 30, ..., 150 are held out
     model = ShiftingModel(motion.skeleton)
     assert engine.held_out_keys(known, 63).sum() == 8
-    root_weight, pose_weight = engine.held_out_weights(model, motion, known, 1.0)
+    evidence = engine.held_out_evidence(model, motion, known, 1.0)
+    root_weight, pose_weight = evidence.root_share, evidence.pose_share
     assert root_weight < 0.01 and pose_weight == 1.0  # 8 held-out frames: enough to tell a clear loss
     filled = engine.fill_motion(motion, known, model)
     guess_root, _ = baselines.first_guess(motion.root_positions, motion.local_quaternions, known)
@@ -249,7 +250,7 @@ def test_the_fallback_takes_the_share_the_model_loses():
     fallback = Motion(motion.skeleton, motion.root_positions + [0.0, 0.0, 5.0], motion.local_quaternions, 1 / 30)
     model = ShiftingModel(motion.skeleton)
     filled = engine.fill_motion(motion, known, model, fallback)
-    weight, _ = engine.held_out_weights(model, motion, known, 1.0)
+    weight = engine.held_out_evidence(model, motion, known, 1.0).root_share
     guess_root, _ = baselines.first_guess(motion.root_positions, motion.local_quaternions, known)
     expected = fallback.root_positions + weight * (guess_root + model.step - fallback.root_positions)
     np.testing.assert_allclose(filled.root_positions[~known[:, 0]], expected[~known[:, 0]])
