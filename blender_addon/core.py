@@ -18,6 +18,7 @@ PACKAGE = f"{__package__}.motionmae_core" if _VENDORED else "motionmae_core"
 bone_names = importlib.import_module(f"{PACKAGE}.bone_names")
 engine = importlib.import_module(f"{PACKAGE}.engine")
 retarget = importlib.import_module(f"{PACKAGE}.retarget")
+rotations = importlib.import_module(f"{PACKAGE}.rotations")
 skeleton = importlib.import_module(f"{PACKAGE}.skeleton")
 
 shipped_weights = engine.shipped_model_path

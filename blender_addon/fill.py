@@ -15,17 +15,19 @@ converted back; with interpolation, the armature's own bones are the joints.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import bone_map, keys
-from .core import bone_names, engine, load_model, retarget, shipped_weights
+from .core import bone_names, engine, load_model, retarget, rotations, shipped_weights
 from .core import skeleton as core_skeleton
 
 SCOPES = ("ALL", "PREVIEW", "SELECTED")
 DEFAULT_STYLE = keys.KeyStyle()
+Progress = Callable[[float], None]  # told the share of the work done, 0 to 1
 
 
 class MotionMAEError(Exception):
@@ -302,9 +304,16 @@ def _bone_rows(data: ArmatureMotion, selected_bones_only: bool) -> np.ndarray:
     )
 
 
-def _run_engine(data: ArmatureMotion, method, fallback=None):
+def _run_engine(data: ArmatureMotion, method, fallback=None, progress: Progress | None = None):
+    windows_done, windows = 0, engine.windows_to_fill(data.motion, data.known, method)
+
+    def count(filled_windows: int) -> None:
+        nonlocal windows_done
+        windows_done += filled_windows
+        progress(windows_done / windows)
+
     try:
-        return engine.fill_motion(data.motion, data.known, method, fallback)
+        return engine.fill_motion(data.motion, data.known, method, fallback, count if progress and windows else None)
     except engine.FillError as error:
         # the engine counts frames from the start of the arrays it was given
         raise MotionMAEError(
@@ -327,7 +336,7 @@ def _write(data: ArmatureMotion, filled, write: np.ndarray, style: keys.KeyStyle
         if mode in retarget.BLENDER_EULER_MODES:
             euler_joints.setdefault(mode, []).append(joint)
             continue
-        values = retarget.continuous_quaternions(pose_quaternions[:, joint], data.keyed[:, joint])
+        values = rotations.remove_quaternion_sign_flips(pose_quaternions[:, joint], keep=data.keyed[:, joint])
         if mode == "AXIS_ANGLE":
             values = retarget.quaternion_to_blender_axis_angle(values)
         keyed = frames[data.keyed[:, joint]]
@@ -351,9 +360,18 @@ def _count_runs(rows: np.ndarray) -> int:
 
 
 def fill_gaps(
-    armature, scene, *, scope="ALL", selected_bones_only=False, key_step=1, method="interpolation", style=DEFAULT_STYLE
+    armature,
+    scene,
+    *,
+    scope="ALL",
+    selected_bones_only=False,
+    key_step=1,
+    method="interpolation",
+    style=DEFAULT_STYLE,
+    progress: Progress | None = None,
 ) -> FillReport:
-    """Fills every gap between keys of ``armature``'s action within ``scope`` (one of :data:`SCOPES`)."""
+    """Fills every gap between keys of ``armature``'s action within ``scope`` (one of :data:`SCOPES`);
+    ``progress`` is told the share of the model's windows filled so far."""
     start = time.perf_counter()
     data = read_armature_motion(armature, scene, method)
     gaps = _between_keys(data.keyed) & _scope_rows(data, scope, scene)[:, None] & _bone_rows(data, selected_bones_only)
@@ -361,7 +379,7 @@ def fill_gaps(
         raise MotionMAEError(f"No gaps to fill on '{armature.name}' ({scope.lower()} scope): every frame is keyed")
     write = gaps & _every_nth_after_key(data.keyed, key_step)
     # between keys, the model's fill leans towards the curves the animator has where it does worse on held-out keys
-    filled = _run_engine(data, method, fallback=data.curves)
+    filled = _run_engine(data, method, fallback=data.curves, progress=progress)
     _write(data, filled, write, style)
     return FillReport(
         gaps=_count_runs(gaps.any(axis=1)),
@@ -372,9 +390,18 @@ def fill_gaps(
 
 
 def predict_continuation(
-    armature, scene, *, num_frames, selected_bones_only=False, key_step=1, method="interpolation", style=DEFAULT_STYLE
+    armature,
+    scene,
+    *,
+    num_frames,
+    selected_bones_only=False,
+    key_step=1,
+    method="interpolation",
+    style=DEFAULT_STYLE,
+    progress: Progress | None = None,
 ) -> FillReport:
-    """Writes ``num_frames`` frames of motion after the last key of ``armature``'s action."""
+    """Writes ``num_frames`` frames of motion after the last key of ``armature``'s action; ``progress``
+    as in :func:`fill_gaps`."""
     start = time.perf_counter()
     if num_frames < 1:
         raise MotionMAEError("Predict at least one frame")
@@ -384,7 +411,7 @@ def predict_continuation(
     write = (after_last_key & steps)[:, None] & _bone_rows(data, selected_bones_only)
     if not write.any():
         raise MotionMAEError(f"No keyed bones of '{armature.name}' to continue (check the bone selection)")
-    filled = _run_engine(data, method)
+    filled = _run_engine(data, method, progress=progress)
     _write(data, filled, write, style)
     return FillReport(
         gaps=1,

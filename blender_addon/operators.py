@@ -1,5 +1,7 @@
 """The operators. Each is one undo step; a refused request reports why and changes nothing."""
 
+from contextlib import contextmanager
+
 import bpy
 
 from . import bone_map, fill, keys, preferences
@@ -22,14 +24,25 @@ class _MotionMAEOperator(_ArmatureOperator):
         settings = context.scene.motionmae
         try:
             method = fill.resolve_method(preferences.model_path(context), use_model=settings.method == "MODEL")
-            with keys.write_log() as log:
-                report = self.run(context, settings, method, keys.KeyStyle.from_preferences(context.preferences))
+            with keys.write_log() as log, _progress_cursor(context.window_manager) as progress:
+                style = keys.KeyStyle.from_preferences(context.preferences)
+                report = self.run(context, settings, method, style, progress)
         except fill.MotionMAEError as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         warnings = [*_locked_warnings(log), *_shared_action_warnings(context.active_object)]
         self.report({"WARNING"} if warnings else {"INFO"}, "; ".join([report.message(), *warnings]))
         return {"FINISHED"}
+
+
+@contextmanager
+def _progress_cursor(window_manager):
+    """Blender's progress cursor from 0 to 1 while the model fills (ended however the fill ends)."""
+    window_manager.progress_begin(0.0, 1.0)
+    try:
+        yield window_manager.progress_update
+    finally:
+        window_manager.progress_end()
 
 
 def _plural(count: int, noun: str) -> str:
@@ -62,7 +75,7 @@ class MOTIONMAE_OT_fill_gaps(_MotionMAEOperator, bpy.types.Operator):
     bl_idname = "motionmae.fill_gaps"
     bl_label = "Fill Gaps"
 
-    def run(self, context, settings, method, style):
+    def run(self, context, settings, method, style, progress):
         return fill.fill_gaps(
             context.active_object,
             context.scene,
@@ -71,6 +84,7 @@ class MOTIONMAE_OT_fill_gaps(_MotionMAEOperator, bpy.types.Operator):
             key_step=settings.key_step,
             method=method,
             style=style,
+            progress=progress,
         )
 
 
@@ -80,7 +94,7 @@ class MOTIONMAE_OT_predict_continuation(_MotionMAEOperator, bpy.types.Operator):
     bl_idname = "motionmae.predict_continuation"
     bl_label = "Predict Continuation"
 
-    def run(self, context, settings, method, style):
+    def run(self, context, settings, method, style, progress):
         return fill.predict_continuation(
             context.active_object,
             context.scene,
@@ -89,6 +103,7 @@ class MOTIONMAE_OT_predict_continuation(_MotionMAEOperator, bpy.types.Operator):
             key_step=settings.key_step,
             method=method,
             style=style,
+            progress=progress,
         )
 
 

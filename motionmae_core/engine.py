@@ -104,10 +104,35 @@ def fill_motion(
         _check_skeleton(method.skeleton, motion.skeleton)
         root_positions, local_quaternions = _fill_with_model(method, motion, known, fallback, progress)
 
-    local_quaternions = _continuous_signs(local_quaternions, known)
+    # filled frames on the hemisphere of the frame before them, so that keys through them take the short way
+    local_quaternions = rotations.remove_quaternion_sign_flips(local_quaternions, keep=known)
     local_quaternions = np.where(known[..., None], motion.local_quaternions, local_quaternions)
     root_positions = np.where(known[:, :1], motion.root_positions, root_positions)
     return Motion(motion.skeleton, root_positions, local_quaternions, motion.frame_time, motion.name)
+
+
+def windows_to_fill(motion: Motion, known: np.ndarray, method: str | MotionModel) -> int:
+    """How many windows ``fill_motion`` runs the model on (none for a baseline): what its progress counts to."""
+    if isinstance(method, str):
+        return 0
+    window, scale = method.window_length, frame_scale(method, motion.frame_time)
+    known = np.asarray(known, dtype=bool)
+
+    def windows(known_frames: np.ndarray) -> int:
+        model_known = known_frames if scale == 1.0 else _keys_at_model_rate(known_frames, scale) >= 0
+        return len(_window_starts(model_known, window))
+
+    count = windows(known)
+    for frames in evidence_spans(len(known), _window_span(window, scale)):
+        held_out, _ = _held_out_frames(known[frames], window, scale)
+        if held_out.any():
+            count += windows(known[frames] & ~held_out[:, None])
+    return count
+
+
+def _window_span(window: int, scale: float) -> int:
+    """The take's frames that one window of the model's rate spans."""
+    return int(np.floor((window - 1) * scale + 1e-9)) + 1
 
 
 def _check_skeleton(model_skeleton: Skeleton, skeleton: Skeleton) -> None:
@@ -206,21 +231,14 @@ def _body_size(skeleton: Skeleton) -> float:
 def _model_change(model, root_positions, local_quaternions, known, scale, progress=None):
     num_frames = len(known)
     if scale == 1.0:
-        filled_roots, filled_quaternions = _fill_windows(model, root_positions, local_quaternions, known, progress)
         guess_roots, guess_quaternions = baselines.first_guess(root_positions, local_quaternions, known)
+        filled_roots, filled_quaternions = _fill_windows(model, guess_roots, guess_quaternions, known, progress)
         return _difference(guess_roots, guess_quaternions, filled_roots, filled_quaternions, known)
 
     _check_gaps_fit(known, model.window_length, scale, model.skeleton.names)
-    model_frames = int(np.floor((num_frames - 1) / scale + 1e-9)) + 1
-    nearest = np.clip(np.rint(np.arange(num_frames) / scale).astype(np.int64), 0, model_frames - 1)
-    distance = np.abs(np.arange(num_frames) / scale - nearest)
-    # per model frame and joint, the take's key closest to it in time (-1 where none): of the keys that
-    # round to a model frame, the nearest is written last, so it is the one that stays
-    source = np.full((model_frames, known.shape[1]), -1)
-    frames, joints = np.nonzero(known)
-    farthest_first = np.argsort(-distance[frames], kind="stable")
-    source[nearest[frames[farthest_first]], joints[farthest_first]] = frames[farthest_first]
+    source = _keys_at_model_rate(known, scale)
     model_known = source >= 0
+    model_frames = len(source)
     model_times = np.arange(model_frames) * scale
     resampled_roots, resampled_quaternions = _resample(root_positions, local_quaternions, model_times)
     model_roots = np.where(model_known[:, :1], root_positions[np.maximum(source[:, 0], 0)], resampled_roots)
@@ -229,14 +247,29 @@ def _model_change(model, root_positions, local_quaternions, known, scale, progre
         local_quaternions[np.maximum(source, 0), np.arange(known.shape[1])],
         resampled_quaternions,
     )
-    filled_roots, filled_quaternions = _fill_windows(model, model_roots, model_quaternions, model_known, progress)
     guess_roots, guess_quaternions = baselines.first_guess(model_roots, model_quaternions, model_known)
+    filled_roots, filled_quaternions = _fill_windows(model, guess_roots, guess_quaternions, model_known, progress)
     step, turn = _difference(guess_roots, guess_quaternions, filled_roots, filled_quaternions, model_known)
     step, turn = _resample(step, turn, np.arange(num_frames) / scale)
     # in a gap shorter than a few of the model's frames the keys' own cubic is closer than a correction moved
     # by up to half a frame with the keys (at 120 fps: 0.04 against 0.05 cm at keys every 5 frames)
     unchanged = known | (_gap_lengths_per_joint(known) < SHORTEST_CORRECTED_GAP * scale)
     return np.where(unchanged[:, :1], 0.0, step), np.where(unchanged[..., None], [1.0, 0.0, 0.0, 0.0], turn)
+
+
+def _keys_at_model_rate(known: np.ndarray, scale: float) -> np.ndarray:
+    """(model frames, J) per frame of the model's rate and joint, the take's key nearest to it in time
+    (-1 where none): each key moves to the nearest frame of that rate; of the keys that round to one
+    model frame, the nearest is written last, so it is the one that stays."""
+    num_frames = len(known)
+    model_frames = int(np.floor((num_frames - 1) / scale + 1e-9)) + 1
+    nearest = np.clip(np.rint(np.arange(num_frames) / scale).astype(np.int64), 0, model_frames - 1)
+    distance = np.abs(np.arange(num_frames) / scale - nearest)
+    source = np.full((model_frames, known.shape[1]), -1)
+    frames, joints = np.nonzero(known)
+    farthest_first = np.argsort(-distance[frames], kind="stable")
+    source[nearest[frames[farthest_first]], joints[farthest_first]] = frames[farthest_first]
+    return source
 
 
 def _gap_lengths_per_joint(known: np.ndarray) -> np.ndarray:
@@ -331,32 +364,73 @@ def held_out_evidence(
     model: MotionModel, motion: Motion, known: np.ndarray, scale: float, progress: Progress | None = None
 ) -> HeldOutEvidence | None:
     """The model's fill of the take with every other key left out, scored on those keys (None where no
-    key can be left out)."""
-    held_out = held_out_keys(known, (model.window_length - 2) * scale)
+    key can be left out); a long take only in a few windows spread over it (:func:`evidence_spans`)."""
+    parts = []
+    for frames in evidence_spans(len(known), _window_span(model.window_length, scale)):
+        try:
+            part = _held_out_refill(model, motion, known, frames, scale, progress)
+        except FillError:  # a joint's own gap, with the keys around it held out, that no window holds
+            continue
+        if part is not None:
+            parts.append(part)
+    if not parts:
+        return None
+    root_error, root_correction, pose_error, pose_correction, distance = (
+        np.concatenate(values) for values in zip(*parts, strict=True)
+    )
+    return HeldOutEvidence(
+        root_share=_least_squares_share(root_error, root_correction, len(distance)),
+        pose_share=_least_squares_share(pose_error, pose_correction, len(distance)),
+        root_guess_error=float(np.linalg.norm(root_error, axis=-1).mean()),
+        pose_guess_error=float(np.linalg.norm(pose_error, axis=(-2, -1)).mean()),
+        bounds_the_gaps=bool(np.median(distance) >= _gap_lengths(~known).max() / 2),
+    )
+
+
+# A take longer than this many windows is refilled with keys held out in this many windows spread over it.
+EVIDENCE_WINDOWS = 6
+
+
+def evidence_spans(num_frames: int, span: int) -> list[slice]:
+    """The parts of a take refilled with keys held out: the whole take where it fits EVIDENCE_WINDOWS
+    windows of ``span`` frames, else that many single windows spread evenly over it (so that the evidence
+    costs a few windows however long the take is)."""
+    if num_frames <= EVIDENCE_WINDOWS * span:
+        return [slice(0, num_frames)]
+    starts = np.rint(np.linspace(0, num_frames - span, EVIDENCE_WINDOWS)).astype(np.int64)
+    return [slice(int(start), int(start) + span) for start in starts]
+
+
+def _held_out_frames(known: np.ndarray, window: int, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """(T,) the keys held out (:func:`held_out_keys`) where leaving them out opens a real gap, not next
+    to a kept key, and (T,) each frame's distance from the nearest kept key."""
+    held_out = held_out_keys(known, (window - 2) * scale)
     gaps = _gap_lengths(~known | held_out[:, None])
     previous, following = baselines._previous_and_next_keys((known & ~held_out[:, None]).all(axis=1, keepdims=True))
     frame = np.arange(len(known))[:, None]
     distance = np.minimum(frame - previous, following - frame)[:, 0]
     held_out &= (gaps >= SHORTEST_HELD_OUT_GAP * scale) & (distance >= NEAREST_KEPT_KEY * scale)
+    return held_out, distance
+
+
+def _held_out_refill(model, motion: Motion, known, frames: slice, scale: float, progress=None):
+    """Every other key of the take's ``frames`` left out and refilled there: at those keys the first
+    guess's error and the model's correction, for the root (N, 3) and the pose (N, J, 3), and each one's
+    distance from the nearest kept key; None where no key can be left out."""
+    known = known[frames]
+    held_out, distance = _held_out_frames(known, model.window_length, scale)
     if not held_out.any():
         return None
     thinned = known & ~held_out[:, None]
-    roots, quaternions = motion.root_positions, motion.local_quaternions
+    roots, quaternions = motion.root_positions[frames], motion.local_quaternions[frames]
     guess_roots, guess_quaternions = baselines.first_guess(roots, quaternions, thinned, scale)
     step, turns = model_correction(model, roots, quaternions, thinned, scale, progress)
-    frames = held_out
-    model_quaternions = rotations.quaternion_multiply(guess_quaternions[frames], turns[frames])
-    guess_pose = _pose(motion.skeleton, guess_quaternions[frames])
-    pose_error = _pose(motion.skeleton, quaternions[frames]) - guess_pose
+    model_quaternions = rotations.quaternion_multiply(guess_quaternions[held_out], turns[held_out])
+    guess_pose = _pose(motion.skeleton, guess_quaternions[held_out])
+    pose_error = _pose(motion.skeleton, quaternions[held_out]) - guess_pose
     pose_correction = _pose(motion.skeleton, model_quaternions) - guess_pose
-    root_error, root_correction = roots[frames] - guess_roots[frames], step[frames]
-    return HeldOutEvidence(
-        root_share=_least_squares_share(root_error, root_correction, frames.sum()),
-        pose_share=_least_squares_share(pose_error, pose_correction, frames.sum()),
-        root_guess_error=float(np.linalg.norm(root_error, axis=-1).mean()),
-        pose_guess_error=float(np.linalg.norm(pose_error, axis=(-2, -1)).mean()),
-        bounds_the_gaps=bool(np.median(distance[frames]) >= _gap_lengths(~known).max() / 2),
-    )
+    root_error = roots[held_out] - guess_roots[held_out]
+    return root_error, step[held_out], pose_error, pose_correction, distance[held_out]
 
 
 def _pose(skeleton: Skeleton, local_quaternions: np.ndarray) -> np.ndarray:
@@ -390,23 +464,29 @@ def _gap_lengths(unknown: np.ndarray) -> np.ndarray:
 
 
 def _window_starts(known: np.ndarray, window: int) -> np.ndarray:
-    """Windows every quarter window, and one centred on each gap between two keys that fits in one,
-    so that how long a gap may be does not depend on where it lies."""
+    """Windows every half window (each frame in two, blended), and one centred on each gap between two
+    keys that no such window holds whole but one window could, so that how long a gap may be does not
+    depend on where it lies."""
     num_frames = len(known)
     if num_frames <= window:
         return np.array([0])
     last_start = num_frames - window
-    stride = max(1, window // 4)
+    stride = max(1, window // 2)
+    regular = np.unique(np.append(np.arange(0, last_start + 1, stride), last_start))
     previous_key, next_key = baselines._previous_and_next_keys(known)
     gaps = np.unique(np.stack([previous_key[~known], next_key[~known]], axis=-1), axis=0)
     inside = (gaps[:, 0] >= 0) & (gaps[:, 1] < num_frames) & (gaps[:, 1] - gaps[:, 0] <= window - 1)
-    centred = (gaps[inside].sum(axis=1) - (window - 1)) // 2
-    starts = np.concatenate([np.arange(0, last_start + 1, stride), [last_start], np.clip(centred, 0, last_start)])
-    return np.unique(starts)
+    gaps = gaps[inside]
+    # the last regular window starting at or before the gap's first key holds it if it reaches its last key
+    holder = regular[np.searchsorted(regular, gaps[:, 0], side="right") - 1]
+    unheld = gaps[holder + window - 1 < gaps[:, 1]]
+    centred = (unheld.sum(axis=1) - (window - 1)) // 2
+    return np.unique(np.concatenate([regular, np.clip(centred, 0, last_start)]))
 
 
 def _fill_windows(model: MotionModel, root_positions, local_quaternions, known, progress=None):
-    """The model over the whole clip in overlapping windows of its length, blended."""
+    """The model over the whole clip in overlapping windows of its length, blended; the clip's unknown
+    values are the first guess (which depends on the known values only)."""
     num_frames, num_joints = known.shape
     window = model.window_length
     starts = _window_starts(known, window)
@@ -419,11 +499,13 @@ def _fill_windows(model: MotionModel, root_positions, local_quaternions, known, 
     padded_frames = max(num_frames, window)
     pad = padded_frames - num_frames
     known_padded = np.concatenate([known, np.zeros((pad, num_joints), dtype=bool)])
-    root_padded, quaternions_padded = baselines.first_guess(
-        np.concatenate([root_positions, np.repeat(root_positions[-1:], pad, axis=0)]),
-        np.concatenate([local_quaternions, np.repeat(local_quaternions[-1:], pad, axis=0)]),
-        known_padded,
-    )
+    root_padded, quaternions_padded = root_positions, local_quaternions
+    if pad:
+        root_padded, quaternions_padded = baselines.first_guess(
+            np.concatenate([root_positions, np.repeat(root_positions[-1:], pad, axis=0)]),
+            np.concatenate([local_quaternions, np.repeat(local_quaternions[-1:], pad, axis=0)]),
+            known_padded,
+        )
 
     # A window helps a frame only if it also holds the keys around it; inside that, trust its centre most.
     position_in_window = np.arange(window)
@@ -509,19 +591,11 @@ def _check_gaps_fit(known: np.ndarray, window: int, scale: float, names) -> None
     previous, following = baselines._previous_and_next_keys(known)
     num_frames = len(known)
     inside = (previous >= 0) & (following < num_frames)
-    too_long = ~known & np.where(inside, following - previous - 1 > between_limit, np.where(
-        previous >= 0, np.arange(num_frames)[:, None] - previous > outside_limit, following > outside_limit
-    ))
+    too_long = ~known & np.where(
+        inside,
+        following - previous - 1 > between_limit,
+        np.where(previous >= 0, np.arange(num_frames)[:, None] - previous > outside_limit, following > outside_limit),
+    )
     if too_long.any():
         frame, joint = np.argwhere(too_long)[0]
         raise FillError(_gap_message(known, frame, joint, names[joint], window, between_limit, outside_limit))
-
-
-def _continuous_signs(quaternions: np.ndarray, known: np.ndarray) -> np.ndarray:
-    """Flips filled quaternions onto the hemisphere of the frame before them, so
-    that per-component interpolation of the written keys takes the short way."""
-    result = quaternions.copy()
-    for frame in range(1, len(result)):
-        flip = (~known[frame]) & ((result[frame] * result[frame - 1]).sum(-1) < 0)
-        result[frame, flip] *= -1.0
-    return result

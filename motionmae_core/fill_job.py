@@ -104,7 +104,8 @@ def run_fill_job(
     """
     known = np.repeat(known_frames[:, None], motion.skeleton.num_joints, axis=1)
     # a long take runs the model over thousands of windows: count them as they are filled
-    with tqdm(desc=f"filling {motion.name or 'the take'}", unit="window", disable=isinstance(model, str)) as bar:
+    windows = engine.windows_to_fill(motion, known, model)
+    with tqdm(total=windows, desc=f"filling {motion.name or 'the take'}", unit="window", disable=not windows) as bar:
         filled = engine.fill_motion(motion, known, model, progress=bar.update)
     interpolated = engine.fill_motion(motion, known, "interpolation")
     _check_finite(filled, label)

@@ -527,14 +527,3 @@ def _swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         sine = 0.0
     angle = np.arctan2(sine, cosine)
     return rotations.axis_angle_to_matrix(axis / np.linalg.norm(axis) * angle)
-
-
-def continuous_quaternions(quaternions: np.ndarray, keyed: np.ndarray) -> np.ndarray:
-    """Quaternions (T, ..., 4) with every frame where ``keyed`` (T, ...) is False flipped, where needed,
-    onto the hemisphere of the frame before it, so that keys through them take the short way."""
-    result = np.array(quaternions, dtype=np.float64)
-    keyed = np.asarray(keyed, dtype=bool)
-    for frame in range(1, len(result)):
-        flip = ~keyed[frame] & ((result[frame] * result[frame - 1]).sum(-1) < 0)
-        result[frame][flip] *= -1.0
-    return result

@@ -261,16 +261,21 @@ def quaternion_slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray | float) -> n
     return normalize_quaternion(w0 * q0 + w1 * q1)
 
 
-def remove_quaternion_sign_flips(quaternions: np.ndarray) -> np.ndarray:
-    """Along axis 0 (time), negates q_t wherever -q_t is closer to q_{t-1}.
+def remove_quaternion_sign_flips(quaternions: np.ndarray, keep: np.ndarray | None = None) -> np.ndarray:
+    """Along axis 0 (time), negates q_t wherever -q_t is closer to q_{t-1} (as corrected).
 
-    Flipping never changes |q_t . q_{t-1}|, so the sign of frame t is the
-    product of the signs of the dot products up to t.
+    Flipping never changes |q_t . q_{t-1}|, so the sign of frame t is the product of the signs of the dot
+    products since the first frame, or since the last frame before it that ``keep`` (T, ...) marks: frames
+    whose values stay as they are (an animator's keys), which the frames after them follow.
     """
     q = np.asarray(quaternions)
     if q.shape[0] < 2:
         return q.copy()
-    dots = (q[1:] * q[:-1]).sum(-1)
-    signs = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)
-    signs = np.concatenate([np.ones_like(signs[:1]), signs], axis=0)
-    return q * signs[..., None].astype(q.dtype)
+    flips = np.zeros(q.shape[:-1], dtype=np.int64)
+    flips[1:] = (q[1:] * q[:-1]).sum(-1) < 0
+    flips = np.cumsum(flips, axis=0)
+    if keep is not None:
+        frames = np.arange(len(q)).reshape(-1, *[1] * (q.ndim - 2))
+        last_kept = np.maximum.accumulate(np.where(keep, frames, 0), axis=0)
+        flips -= np.take_along_axis(flips, last_kept, axis=0)
+    return np.where((flips % 2 == 1)[..., None], -q, q)

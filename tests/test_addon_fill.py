@@ -198,6 +198,18 @@ def test_fill_every_tenth_frame_matches_engine_and_undoes_in_one_step(addon, emp
 
 
 @pytest.mark.real_data
+def test_the_fill_tells_its_progress_up_to_all_of_it(addon, empty_blend, clip_path, shipped_model):
+    """What the operators show in Blender's progress cursor: the share of the model's windows filled."""
+    from blender_addon import fill
+
+    armature = import_clip(empty_blend, clip_path)
+    block(armature, [*range(1, 268, 10), 267])
+    told = []
+    fill.fill_gaps(armature, empty_blend.context.scene, method=shipped_model, progress=told.append)
+    assert len(told) > 1 and told == sorted(told) and told[-1] == pytest.approx(1.0)
+
+
+@pytest.mark.real_data
 def test_fill_a_thirty_frame_gap_after_ten_keyed_frames(addon, empty_blend, clip_path):
     keyed_frames = np.concatenate([np.arange(1, 11), [41]])
     armature = import_clip(empty_blend, clip_path)

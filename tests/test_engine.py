@@ -266,7 +266,7 @@ def test_a_take_at_four_times_the_models_rate_is_filled_at_the_models_rate():
     model = ShiftingModel(motion.skeleton, frame_time=1 / 30)
     assert engine.frame_scale(model, motion.frame_time) == pytest.approx(4.0)
     step, _ = engine.model_correction(model, motion.root_positions, motion.local_quaternions, known, 4.0)
-    assert set(model.window_frames) == {65} and model.calls <= 3  # 101 model frames: two windows and a centred one
+    assert set(model.window_frames) == {65} and model.calls <= 3  # 101 model frames: windows at 0, 32 and 36
     assert np.abs(step[known[:, 0]]).max() == 0.0
     np.testing.assert_allclose(step[[40, 140, 260, 360]], np.tile(model.step, (4, 1)), atol=1e-9)
     # next to a key the step ramps up over one frame of the model's rate
@@ -338,3 +338,48 @@ def test_progress_counts_every_window_the_model_fills():
     told = []
     engine.fill_motion(motion, known, model, progress=told.append)
     assert told == counts and sum(told) > 1  # the fill's windows and the held-out refill's
+    assert engine.windows_to_fill(motion, known, model) == sum(told)
+    fast = Motion(motion.skeleton, motion.root_positions, motion.local_quaternions, 1 / 120)
+    model.frame_time = 1 / 30
+    told.clear()
+    engine.fill_motion(fast, known, model, progress=told.append)
+    # 75 frames at the model's rate: two windows, and two more for the refill with keys held out
+    assert engine.windows_to_fill(fast, known, model) == sum(told) == 4
+    assert engine.windows_to_fill(motion, known, "interpolation") == 0
+
+
+def test_the_first_guess_depends_on_the_known_values_only():
+    """The engine hands the guess on as the clip to fill, instead of computing it again."""
+    motion = make_motion(num_frames=200)
+    known = every_kth_frame(200, 4, 7)
+    known[50:60, 2] = True
+    known[-15:] = False
+    for scale in (1.0, 4.0):
+        guess = baselines.first_guess(motion.root_positions, motion.local_quaternions, known, scale)
+        again = baselines.first_guess(*guess, known, scale)
+        np.testing.assert_array_equal(again[0], guess[0])
+        np.testing.assert_array_equal(again[1], guess[1])
+
+
+def test_windows_every_half_window_and_centred_only_on_gaps_none_holds():
+    known = every_kth_frame(1000, 4, 10)
+    starts = engine._window_starts(known, 65)
+    np.testing.assert_array_equal(starts, np.append(np.arange(0, 936, 32), 935))  # each frame in two windows
+    known[:] = False
+    known[[0, 30, 90, 999]] = True  # 59 frames between keys 30 and 90: no regular window holds both
+    known[91:] = True
+    starts = engine._window_starts(known, 65)
+    assert set(starts) - set(np.arange(0, 936, 32)) - {935} == {28}  # centred on frames 30 to 90
+
+
+def test_held_out_evidence_costs_a_few_windows_however_long_the_take():
+    assert engine.evidence_spans(390, 65) == [slice(0, 390)]  # the whole take, up to EVIDENCE_WINDOWS windows
+    spread = engine.evidence_spans(100_000, 65)
+    assert len(spread) == engine.EVIDENCE_WINDOWS and spread[0].start == 0 and spread[-1].stop == 100_000
+    assert all(part.stop - part.start == 65 for part in spread)
+    motion = make_motion(num_frames=3000)
+    model = EchoModel(motion.skeleton)
+    calls = []
+    engine.fill_motion(motion, every_kth_frame(3000, 4, 10), model, progress=calls.append)
+    regular = (3000 - 65) // 32 + 2  # every half window and the last
+    assert sum(calls) == regular + engine.EVIDENCE_WINDOWS

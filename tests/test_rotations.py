@@ -107,6 +107,19 @@ def test_remove_quaternion_sign_flips(quaternions):
     assert_same_rotation(fixed, smooth)
 
 
+def test_remove_quaternion_sign_flips_keeps_the_kept_frames_and_follows_them(quaternions):
+    """Keyed frames keep their sign; each frame after one is on the hemisphere of the one before it."""
+    smooth = R.quaternion_slerp(quaternions[0], quaternions[1], np.linspace(0, 1, 30)[:, None])
+    rng = np.random.default_rng(3)
+    flipped = smooth * np.where(rng.random((30, 5, 1)) < 0.5, -1.0, 1.0)
+    keep = rng.random((30, 5)) < 0.2
+    fixed = R.remove_quaternion_sign_flips(flipped, keep=keep)
+    np.testing.assert_array_equal(fixed[keep], flipped[keep])
+    following = ~keep[1:]
+    assert np.all((fixed[1:] * fixed[:-1]).sum(-1)[following] >= 0)
+    assert_same_rotation(fixed, smooth)
+
+
 NAMES = (
     [
         ("quaternion_to_matrix", lambda q: (q,)),
