@@ -1,8 +1,8 @@
 """Builds the installable Blender extension: dist/motionmae-<version>.zip.
 
 The zip holds, at its root, the manifest and the add-on (blender_addon/),
-plus a copy of motionmae_core's torch-free modules under motionmae_core/,
-which the add-on imports relative to its own package (blender_addon/core.py),
+plus a copy of motionmae_core's torch-free folders (motion/, runtime/ and
+weights/) under motionmae_core/, which the add-on imports relative to its own package (blender_addon/core.py),
 and the shipped weights when there are any. Blender installs it with
 Extensions > Install from Disk, or
 ``bpy.ops.extensions.package_install_files(filepath=..., repo="user_default")``.
@@ -21,22 +21,10 @@ REPO = Path(__file__).resolve().parent
 MANIFEST = REPO / "blender_manifest.toml"
 ADDON = REPO / "blender_addon"
 CORE = REPO / "motionmae_core"
-# what runs inside Blender: numpy only, never torch
-CORE_MODULES = (
-    "__init__.py",
-    "rotations.py",
-    "skeleton.py",
-    "baselines.py",
-    "framing.py",
-    "engine.py",
-    "bvh.py",
-    "retarget.py",
-    "bone_names.py",
-    "stopping.py",
-)
-CORE_PACKAGES = ("runtime", "weights")
+# what runs inside Blender, whole folders of it: numpy only, never torch
+CORE_FOLDERS = ("motion", "runtime", "weights")
 # bpy code of the benchmarks, not of the add-on
-NOT_SHIPPED = ("bezier_baseline.py", "rig_benchmark.py")
+NOT_SHIPPED = ("bezier_baseline.py", "blender_jobs.py", "rig_benchmark.py")
 
 
 def _shipped(path: Path) -> bool:
@@ -58,13 +46,10 @@ def extension_files() -> dict[str, Path]:
             if path.suffix == ".py" and path.name not in NOT_SHIPPED
         }
     )
-    for name in CORE_MODULES:
-        files[f"motionmae_core/{name}"] = CORE / name
-    for package in CORE_PACKAGES:
-        if (CORE / package).is_dir():
-            files.update(
-                {f"motionmae_core/{p.relative_to(CORE).as_posix()}": p for p in _files(CORE / package) if _shipped(p)}
-            )
+    files["motionmae_core/__init__.py"] = CORE / "__init__.py"
+    for folder in CORE_FOLDERS:
+        shipped = (path for path in _files(CORE / folder) if _shipped(path))
+        files.update({f"motionmae_core/{path.relative_to(CORE).as_posix()}": path for path in shipped})
     return files
 
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib
 import os
 import sys
 from pathlib import Path
@@ -29,10 +28,8 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from . import core, fill, keys, register, unregister
-
-bvh = importlib.import_module(f"{core.PACKAGE}.bvh")
-stopping = importlib.import_module(f"{core.PACKAGE}.stopping")
+from . import fill, keys, register, unregister
+from .core import bvh, stopping
 
 # how a .blend file starts: uncompressed, zstd-compressed (Blender 3.0 and later), gzip-compressed (older)
 BLEND_MAGICS = (b"BLENDER", b"\x28\xb5\x2f\xfd", b"\x1f\x8b")

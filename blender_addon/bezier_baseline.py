@@ -1,6 +1,6 @@
 """Blender's own interpolation of an animator's keys, measured in Blender.
 
-The BN2-KEYS benchmark (BENCHMARK.md section 2) sets the model against what
+The BN2-KEYS benchmark (docs/benchmark.md section 2) sets the model against what
 Blender itself does with the same keys: cubic Bezier F-curves with
 auto-clamped handles (the default for new keys), one F-curve per quaternion
 component and per root location axis, evaluated by Blender, and the
@@ -42,7 +42,7 @@ def _bezier_curves(values: np.ndarray, keyed: np.ndarray, fcurves) -> np.ndarray
 def blender_bezier_between_keys(
     root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Batched like :func:`motionmae_core.baselines.interpolate_between_keys`:
+    """Batched like :func:`motionmae_core.motion.baselines.interpolate_between_keys`:
     root_positions (..., T, 3), local_quaternions (..., T, J, 4), known (..., T, J)."""
     batch_shape = known.shape[:-2]
     num_frames, num_joints = known.shape[-2:]

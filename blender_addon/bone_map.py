@@ -3,7 +3,7 @@
 With a model, each of its joints is driven by one bone: the one the
 armature's bone map names (``Armature.motionmae_bone_map``, saved with the
 armature and edited in the panel), else the one found by name
-(:func:`motionmae_core.bone_names.match_bones`). Bones that stand for no
+(:func:`motionmae_core.motion.bone_names.match_bones`). Bones that stand for no
 joint (fingers, twist segments, props) are left alone.
 
 Without a model the joints are the armature's own bones
@@ -90,7 +90,7 @@ def _is_static_at_rest(pose_bone, fcurves) -> bool:
 
 def _root_bone(armature, fcurves):
     """The top of the largest bone tree, below any static dummy roots with a single child
-    (such as Bandai-Namco's ``joint_Root``), which :func:`motionmae_core.bvh.read_bvh` folds away too."""
+    (such as Bandai-Namco's ``joint_Root``), which :func:`motionmae_core.motion.bvh.read_bvh` folds away too."""
     tops = [bone for bone in armature.data.bones if bone.parent is None]
     root = max(tops, key=lambda bone: len(bone.children_recursive))
     while len(root.children) == 1 and _is_static_at_rest(armature.pose.bones[root.name], fcurves):

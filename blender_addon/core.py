@@ -1,4 +1,4 @@
-"""motionmae_core's torch-free modules, wherever they live.
+"""motionmae_core's torch-free folders (motion/, runtime/), wherever they live.
 
 The built extension carries a copy of them in ``motionmae_core/`` next to
 this file (see build_addon.py), imported relative to the add-on's own
@@ -9,22 +9,24 @@ installed ``motionmae_core`` package instead.
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 
-_VENDORED = (Path(__file__).parent / "motionmae_core").is_dir()
-PACKAGE = f"{__package__}.motionmae_core" if _VENDORED else "motionmae_core"
+if (Path(__file__).parent / "motionmae_core").is_dir():  # the built extension
+    from .motionmae_core import runtime
+    from .motionmae_core.motion import bone_names, bvh, engine, masks, retarget, rig_fill, rotations, skeleton, stopping
+else:
+    from motionmae_core import runtime
+    from motionmae_core.motion import bone_names, bvh, engine, masks, retarget, rig_fill, rotations, skeleton, stopping
 
-bone_names = importlib.import_module(f"{PACKAGE}.bone_names")
-engine = importlib.import_module(f"{PACKAGE}.engine")
-retarget = importlib.import_module(f"{PACKAGE}.retarget")
-rotations = importlib.import_module(f"{PACKAGE}.rotations")
-skeleton = importlib.import_module(f"{PACKAGE}.skeleton")
-
-shipped_weights = engine.shipped_model_path
-
-
-def load_model(path: Path):
-    """A model the engine can run, from exported weights, through the torch-free runtime."""
-    runtime = importlib.import_module(f"{PACKAGE}.runtime")
-    return runtime.load_model(path)
+__all__ = [
+    "bone_names",
+    "bvh",
+    "engine",
+    "masks",
+    "retarget",
+    "rig_fill",
+    "rotations",
+    "runtime",
+    "skeleton",
+    "stopping",
+]

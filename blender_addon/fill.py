@@ -1,15 +1,17 @@
-"""Fill Gaps and Predict Continuation: an armature's keys -> arrays -> the engine -> new keys.
+"""Fill Gaps and Predict Continuation: an armature's keys -> a take as arrays -> one core call -> new keys.
 
-The bpy access lives in :mod:`.keys` and :mod:`.bone_map`, the math in
-motionmae_core; this module puts them together. It checks everything and
-runs the engine before it writes anything, so a refused request leaves the
-action exactly as it was. Frames are Blender's integer frames; row t of every
-array is frame ``first_frame + t``.
+The bpy access lives in :mod:`.keys` and :mod:`.bone_map`, the rules and the
+math in motionmae_core: which frames get keys (:mod:`motionmae_core.motion.masks`)
+and the fill itself, from Blender values to Blender values
+(:func:`motionmae_core.motion.rig_fill.fill_rig`). This module reads, calls
+and writes; it checks everything and fills before it writes anything, so a
+refused request leaves the action exactly as it was. Frames are Blender's
+integer frames; row t of every array is frame ``first_frame + t``.
 
-With a model, the armature's keys are converted to the model's skeleton
-through the bone map and the rest-pose alignment
-(:func:`motionmae_core.retarget.align_rest_poses`), filled there and
-converted back; with interpolation, the armature's own bones are the joints.
+With a model, the bone map and the rest-pose alignment
+(:func:`motionmae_core.motion.retarget.align_rest_poses`) say how the bones
+drive the model's joints; with interpolation, the armature's own bones are
+the joints.
 """
 
 from __future__ import annotations
@@ -22,8 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from . import bone_map, keys
-from .core import bone_names, engine, load_model, retarget, rotations, shipped_weights
-from .core import skeleton as core_skeleton
+from .core import bone_names, engine, masks, retarget, rig_fill, runtime
 
 SCOPES = ("ALL", "PREVIEW", "SELECTED")
 DEFAULT_STYLE = keys.KeyStyle()
@@ -50,7 +51,7 @@ class FillReport:
 
 def method_name(model_path: str = "") -> str:
     """What fills the gaps, for the panel: the model file's name, or interpolation without one."""
-    path = Path(model_path) if model_path else shipped_weights()
+    path = Path(model_path) if model_path else runtime.shipped_model_path()
     return path.name if path is not None else "interpolation"
 
 
@@ -59,13 +60,13 @@ def resolve_method(model_path: str = "", use_model: bool = True):
     in the preferences, else the shipped model, else (a build without weights) interpolation."""
     if not use_model:
         return "interpolation"
-    path = Path(model_path) if model_path else shipped_weights()
+    path = Path(model_path) if model_path else runtime.shipped_model_path()
     if path is None:
         return "interpolation"
     if not path.is_file():
         raise MotionMAEError(f"Model file {path} does not exist; choose another in the add-on's preferences")
     try:
-        return load_model(path)
+        return runtime.load_model(path)
     except ImportError as error:
         raise MotionMAEError(f"This build cannot run model files ({error}); clear the model path") from None
     except (OSError, ValueError) as error:
@@ -74,26 +75,41 @@ def resolve_method(model_path: str = "", use_model: bool = True):
 
 @dataclass
 class ArmatureMotion:
-    """An armature's keyed motion on the model's joints, as arrays over its timeline."""
+    """An armature's keyed motion on the model's joints over its timeline: the F-curves it was read from
+    and the take as arrays (row t is frame ``first_frame + t``)."""
 
     armature: object
     first_frame: int
     bones: list  # per joint, the bone's name or None
     rotations: list  # per joint, keys.Channels of the bone's rotation, or None
     root_location: keys.Channels
-    animated: np.ndarray  # (J,) the joint's bone has keys (the root's: on rotation or location)
-    keyed: np.ndarray  # (T, J) a key on the joint's rotation (the root's: rotation or location)
-    known: np.ndarray  # (T, J) what the engine keeps: keyed frames, every frame of an unkeyed or missing bone
-    rotation_values: list  # per joint, the rotation property's values (T, C) on known frames
-    mapping: object  # retarget.Retarget: which bones drive which joints, and their rest alignment
-    bone_quaternions: np.ndarray  # (T, N, 4) the rig's bone rotations: mapped bones' on known frames, chains' on all
-    bone_locations: np.ndarray  # (T, N, 3) likewise for locations: the root bone's and its chain's
-    motion: object  # core_skeleton.Motion in the model's axes
-    curves: object  # core_skeleton.Motion: what the F-curves give on every frame now, in the model's axes
+    take: rig_fill.RigTake
 
     @property
     def num_frames(self) -> int:
         return len(self.keyed)
+
+    @property
+    def keyed(self) -> np.ndarray:
+        return self.take.keyed
+
+    @property
+    def known(self) -> np.ndarray:
+        return self.take.known
+
+    @property
+    def animated(self) -> np.ndarray:
+        return self.take.animated
+
+    @property
+    def motion(self):
+        """The take on the model's skeleton, known where keyed (what the engine fills)."""
+        return rig_fill.model_motion(self.take)[0]
+
+    @property
+    def curves(self):
+        """What the F-curves give on every frame now, on the model's skeleton."""
+        return rig_fill.model_motion(self.take)[1]
 
 
 def _check_armature(armature) -> None:
@@ -162,13 +178,8 @@ def _retarget(armature, fcurves, method):
         raise MotionMAEError(f"The bone map of '{armature.name}' does not fit the model: {error}") from None
 
 
-def _pose_quaternions(pose_bone, values: np.ndarray) -> np.ndarray:
-    mode = pose_bone.rotation_mode
-    if mode == "QUATERNION":
-        return values
-    if mode == "AXIS_ANGLE":
-        return retarget.blender_axis_angle_to_quaternion(values)
-    return retarget.blender_euler_to_quaternion(values, mode)
+def _rotation(pose_bone, channels: keys.Channels, frames: np.ndarray) -> rig_fill.BoneRotation:
+    return rig_fill.BoneRotation(pose_bone.rotation_mode, channels.values(frames))
 
 
 def read_armature_motion(armature, scene, method="interpolation", extra_frames: int = 0) -> ArmatureMotion:
@@ -178,7 +189,7 @@ def read_armature_motion(armature, scene, method="interpolation", extra_frames: 
     if fcurves is None:
         raise MotionMAEError(f"Action '{armature.animation_data.action.name}' has no keys for '{armature.name}'")
     mapping = _retarget(armature, fcurves, method)
-    rig, skeleton = mapping.rig, mapping.skeleton
+    rig = mapping.rig
     bones = [rig.names[bone] if bone >= 0 else None for bone in mapping.joint_bones]
     pose_bones = [armature.pose.bones[bone] if bone else None for bone in bones]
     rotations = [
@@ -196,80 +207,34 @@ def read_armature_motion(armature, scene, method="interpolation", extra_frames: 
 
     first_frame = int(all_frames[0])
     num_frames = int(all_frames[-1]) - first_frame + 1 + extra_frames
-    num_joints = len(bones)
-    keyed = np.zeros((num_frames, num_joints), dtype=bool)
+    keyed = np.zeros((num_frames, len(bones)), dtype=bool)
     for joint, frames in enumerate(keyed_frames):
         keyed[frames - first_frame, joint] = True
     animated = np.array([rotation is not None and rotation.is_animated for rotation in rotations])
     animated[0] |= root_location.is_animated
-    # a bone that is never keyed holds its pose throughout, and a joint without a bone its reference pose
-    known = keyed | ~animated
 
     frames = np.arange(first_frame, first_frame + num_frames)
-    bone_quaternions = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (num_frames, len(rig.names), 1))
-    bone_locations = np.zeros((num_frames, len(rig.names), 3))
-    rotation_values = []
-    for joint, (pose_bone, rotation) in enumerate(zip(pose_bones, rotations, strict=True)):
-        if rotation is None:
-            rotation_values.append(None)
-            continue
-        rows = known[:, joint]
-        values = np.zeros((num_frames, len(rotation.fcurves)))
-        values[rows] = rotation.values(frames[rows])
-        bone_quaternions[rows, mapping.joint_bones[joint]] = _pose_quaternions(pose_bone, values[rows])
-        rotation_values.append(values)
-    root_rows = known[:, 0]
-    bone_locations[root_rows, mapping.joint_bones[0]] = root_location.values(frames[root_rows])
     # the bones between mapped ones are left alone: their pose on every frame, as Blender evaluates it
+    chain_poses = {}
     for bone in sorted({bone for chain in mapping.chains for bone in chain}):
         pose_bone = armature.pose.bones[rig.names[bone]]
         rotation = keys.bone_channels(fcurves, pose_bone, keys.rotation_property(pose_bone))
-        bone_quaternions[:, bone] = _pose_quaternions(pose_bone, rotation.values(frames))
-        bone_locations[:, bone] = keys.bone_channels(fcurves, pose_bone, "location").values(frames)
-
-    # what the animator's curves give between the keys, for the engine to fall back on
-    curve_quaternions, curve_locations = bone_quaternions.copy(), bone_locations.copy()
-    for joint, (pose_bone, rotation) in enumerate(zip(pose_bones, rotations, strict=True)):
-        if rotation is not None and animated[joint]:
-            values = rotation.values(frames)
-            curve_quaternions[:, mapping.joint_bones[joint]] = _pose_quaternions(pose_bone, values)
-    curve_locations[:, mapping.joint_bones[0]] = root_location.values(frames)
-
-    frame_time = scene.render.fps_base / scene.render.fps
-    root_positions, local_quaternions = retarget.rig_to_model(mapping, bone_quaternions, bone_locations)
-    motion = core_skeleton.Motion(skeleton, root_positions, local_quaternions, frame_time, name=armature.name)
-    curves = core_skeleton.Motion(
-        skeleton, *retarget.rig_to_model(mapping, curve_quaternions, curve_locations), frame_time, name=armature.name
-    )
-    return ArmatureMotion(
-        armature,
-        first_frame,
-        bones,
-        rotations,
-        root_location,
-        animated,
-        keyed,
-        known,
-        rotation_values,
+        location = keys.bone_channels(fcurves, pose_bone, "location").values(frames)
+        chain_poses[bone] = (_rotation(pose_bone, rotation, frames), location)
+    take = rig_fill.RigTake(
         mapping,
-        bone_quaternions,
-        bone_locations,
-        motion,
-        curves,
+        keyed,
+        animated,
+        [
+            _rotation(pose_bone, rotation, frames) if rotation else None
+            for pose_bone, rotation in zip(pose_bones, rotations, strict=True)
+        ],
+        root_location.values(frames),
+        chain_poses,
+        frame_time=scene.render.fps_base / scene.render.fps,
+        name=armature.name,
     )
-
-
-def _between_keys(keyed: np.ndarray) -> np.ndarray:
-    """(T, J): frames strictly between a joint's first and last key that hold no key."""
-    count = np.cumsum(keyed, axis=0)
-    return ~keyed & (count > 0) & (count < count[-1])
-
-
-def _every_nth_after_key(keyed: np.ndarray, step: int) -> np.ndarray:
-    """(T, J): frames a whole number of ``step`` frames after the joint's latest key."""
-    frame = np.arange(len(keyed))[:, None]
-    previous_key = np.maximum.accumulate(np.where(keyed, frame, -1), axis=0)
-    return (frame - previous_key) % step == 0
+    return ArmatureMotion(armature, first_frame, bones, rotations, root_location, take)
 
 
 def _scope_rows(data: ArmatureMotion, scope: str, scene) -> np.ndarray:
@@ -304,16 +269,9 @@ def _bone_rows(data: ArmatureMotion, selected_bones_only: bool) -> np.ndarray:
     )
 
 
-def _run_engine(data: ArmatureMotion, method, fallback=None, progress: Progress | None = None):
-    windows_done, windows = 0, engine.windows_to_fill(data.motion, data.known, method)
-
-    def count(filled_windows: int) -> None:
-        nonlocal windows_done
-        windows_done += filled_windows
-        progress(windows_done / windows)
-
+def _fill(data: ArmatureMotion, method, lean_on_curves: bool, progress: Progress | None) -> rig_fill.RigFill:
     try:
-        return engine.fill_motion(data.motion, data.known, method, fallback, count if progress and windows else None)
+        return rig_fill.fill_rig(data.take, method, lean_on_curves, progress)
     except engine.FillError as error:
         # the engine counts frames from the start of the arrays it was given
         raise MotionMAEError(
@@ -321,42 +279,17 @@ def _run_engine(data: ArmatureMotion, method, fallback=None, progress: Progress 
         ) from None
 
 
-def _write(data: ArmatureMotion, filled, write: np.ndarray, style: keys.KeyStyle) -> None:
-    """Writes the filled motion's values as keys on the frames ``write`` (T, J) marks, leaving the pose on
-    each joint's keyed frames as it was."""
-    pose_quaternions, locations = retarget.model_to_rig(
-        data.mapping, filled.root_positions, filled.local_quaternions, data.bone_quaternions, data.bone_locations
-    )
+def _write(data: ArmatureMotion, filled: rig_fill.RigFill, write: np.ndarray, style: keys.KeyStyle) -> None:
+    """Keys the filled values on the frames ``write`` (T, J) marks, leaving each joint's keyed frames as they were."""
     frames = data.first_frame + np.arange(data.num_frames)
-    euler_joints: dict[str, list[int]] = {}
     for joint, rotation in enumerate(data.rotations):
-        if not write[:, joint].any() or not rotation.is_animated:
-            continue
-        mode = rotation.pose_bone.rotation_mode
-        if mode in retarget.BLENDER_EULER_MODES:
-            euler_joints.setdefault(mode, []).append(joint)
-            continue
-        values = rotations.remove_quaternion_sign_flips(pose_quaternions[:, joint], keep=data.keyed[:, joint])
-        if mode == "AXIS_ANGLE":
-            values = retarget.quaternion_to_blender_axis_angle(values)
-        keyed = frames[data.keyed[:, joint]]
-        keys.insert_keys(rotation, frames[write[:, joint]], values[write[:, joint]], style, keyed)
-    for mode, joints in euler_joints.items():
-        # each Euler key must be compatible with the key before it, keyed or new, to keep the curves smooth
-        keyed_values = np.stack([data.rotation_values[joint] for joint in joints], axis=1)
-        euler = retarget.quaternion_to_blender_euler(
-            pose_quaternions[:, joints], mode, keyed_values, data.keyed[:, joints]
-        )
-        for column, joint in enumerate(joints):
-            rows, keyed = write[:, joint], frames[data.keyed[:, joint]]
-            keys.insert_keys(data.rotations[joint], frames[rows], euler[rows, column], style, keyed)
+        rows = write[:, joint]
+        if rows.any() and rotation is not None and rotation.is_animated:
+            keyed = frames[data.keyed[:, joint]]
+            keys.insert_keys(rotation, frames[rows], filled.rotations[joint][rows], style, keyed)
     if write[:, 0].any() and data.root_location.is_animated:
         keyed = frames[data.keyed[:, 0]]
-        keys.insert_keys(data.root_location, frames[write[:, 0]], locations[write[:, 0]], style, keyed)
-
-
-def _count_runs(rows: np.ndarray) -> int:
-    return int(np.count_nonzero(rows[1:] & ~rows[:-1]) + rows[0]) if len(rows) else 0
+        keys.insert_keys(data.root_location, frames[write[:, 0]], filled.root_locations[write[:, 0]], style, keyed)
 
 
 def fill_gaps(
@@ -374,15 +307,15 @@ def fill_gaps(
     ``progress`` is told the share of the model's windows filled so far."""
     start = time.perf_counter()
     data = read_armature_motion(armature, scene, method)
-    gaps = _between_keys(data.keyed) & _scope_rows(data, scope, scene)[:, None] & _bone_rows(data, selected_bones_only)
+    in_scope, writable = _scope_rows(data, scope, scene), _bone_rows(data, selected_bones_only)
+    gaps, write = masks.gap_frames_to_write(data.keyed, in_scope, writable, key_step)
     if not gaps.any():
         raise MotionMAEError(f"No gaps to fill on '{armature.name}' ({scope.lower()} scope): every frame is keyed")
-    write = gaps & _every_nth_after_key(data.keyed, key_step)
     # between keys, the model's fill leans towards the curves the animator has where it does worse on held-out keys
-    filled = _run_engine(data, method, fallback=data.curves, progress=progress)
+    filled = _fill(data, method, lean_on_curves=True, progress=progress)
     _write(data, filled, write, style)
     return FillReport(
-        gaps=_count_runs(gaps.any(axis=1)),
+        gaps=masks.count_runs(gaps.any(axis=1)),
         frames=int(write.any(axis=1).sum()),
         bones=int(write.any(axis=0).sum()),
         seconds=time.perf_counter() - start,
@@ -406,12 +339,12 @@ def predict_continuation(
     if num_frames < 1:
         raise MotionMAEError("Predict at least one frame")
     data = read_armature_motion(armature, scene, method, extra_frames=num_frames)
-    after_last_key = np.arange(data.num_frames) >= data.num_frames - num_frames
-    steps = (np.arange(data.num_frames) - (data.num_frames - num_frames - 1)) % key_step == 0
-    write = (after_last_key & steps)[:, None] & _bone_rows(data, selected_bones_only)
+    write = masks.continuation_frames_to_write(
+        data.num_frames, num_frames, _bone_rows(data, selected_bones_only), key_step
+    )
     if not write.any():
         raise MotionMAEError(f"No keyed bones of '{armature.name}' to continue (check the bone selection)")
-    filled = _run_engine(data, method, progress=progress)
+    filled = _fill(data, method, lean_on_curves=False, progress=progress)
     _write(data, filled, write, style)
     return FillReport(
         gaps=1,

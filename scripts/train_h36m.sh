@@ -15,5 +15,5 @@ resume=$([ -f "$out/finetune.pt" ] && echo --resume || true)
 "$motionmae" train finetune --data "$data" --dataset h36m --out "$out" --init "$out/pretrain.pt" --masks prediction \
   --minutes "${FINETUNE_MINUTES:-25}" --threads "$threads" --seed 0 $resume
 mkdir -p models
-"${PYTHON:-.venv/bin/python}" -c "import sys; from motionmae_core.checkpoint import save_without_optimizer; \
+"${PYTHON:-.venv/bin/python}" -c "import sys; from motionmae_core.model.checkpoint import save_without_optimizer; \
 save_without_optimizer(sys.argv[1], sys.argv[2])" "$out/finetune.pt" "${MODEL:-models/motionmae-small-h36m.pt}"

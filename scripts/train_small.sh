@@ -20,6 +20,6 @@ resume=$([ -f "$out/finetune.pt" ] && echo --resume || true)
 # what ships: the checkpoint without its optimizer state, and the torch-free export of it
 weights=${WEIGHTS_DIR:-motionmae_core/weights}
 mkdir -p "$weights"
-"${PYTHON:-.venv/bin/python}" -c "import sys; from motionmae_core.checkpoint import save_without_optimizer; \
+"${PYTHON:-.venv/bin/python}" -c "import sys; from motionmae_core.model.checkpoint import save_without_optimizer; \
 save_without_optimizer(sys.argv[1], sys.argv[2])" "$out/finetune.pt" "$weights/motionmae-small-bn2.pt"
 "$motionmae" export "$weights/motionmae-small-bn2.pt" "$weights/motionmae-small-bn2.npz"

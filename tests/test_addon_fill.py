@@ -13,7 +13,7 @@ first point Blender at a throwaway user configuration.
 import numpy as np
 import pytest
 
-from motionmae_core import bvh, engine, skeleton
+from motionmae_core.motion import bvh, engine, skeleton
 
 pytestmark = pytest.mark.blender
 
@@ -236,7 +236,7 @@ def test_fill_euler_bones_keeps_curves_continuous(addon, empty_blend, clip_path)
     np.testing.assert_allclose(
         np.abs((filled.motion.local_quaternions * expected.local_quaternions).sum(-1)), 1.0, atol=1e-6
     )
-    for values in filled.rotation_values:
+    for values in (rotation.values for rotation in filled.take.rotations):
         assert np.abs(np.diff(values, axis=0)).max() < 1.0  # radians per frame: no wrap-around jumps
 
 
@@ -456,11 +456,11 @@ def test_registers_panel_menus_and_settings(addon, empty_blend):
 def test_model_choice(addon, tmp_path):
     from blender_addon import core, fill
 
-    if core.shipped_weights() is None:
+    if core.runtime.shipped_model_path() is None:
         assert fill.resolve_method("") == "interpolation" and fill.method_name("") == "interpolation"
     else:
         assert fill.resolve_method("").window_length > 0
-        assert fill.method_name("") == core.shipped_weights().name
+        assert fill.method_name("") == core.runtime.shipped_model_path().name
     assert fill.resolve_method("", use_model=False) == "interpolation"
     # choosing interpolation needs no model file, not even the one in the preferences
     assert fill.resolve_method(str(tmp_path / "missing.npz"), use_model=False) == "interpolation"

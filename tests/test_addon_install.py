@@ -51,7 +51,7 @@ print(json.dumps({
     "frames": [point.co[0] for point in curve.keyframe_points],
     "halfway": curve.evaluate(6.0),
     "module": sys.modules[bpy.types.MOTIONMAE_OT_fill_gaps.__module__].__file__,
-    "weights": str(addon.core.shipped_weights()),
+    "weights": str(addon.core.runtime.shipped_model_path()),
     "window": addon.fill.resolve_method("").window_length,
     "torch": "torch" in sys.modules,
 }))
@@ -102,7 +102,7 @@ def test_zip_holds_the_addon_and_the_torch_free_core(tmp_path):
             if name.startswith("motionmae_core/") and name.endswith(".py")
         }
     assert {"blender_manifest.toml", "__init__.py", "operators.py", "fill.py", "batch.py"} <= names
-    assert {f"motionmae_core/{module}" for module in build_addon.CORE_MODULES} <= names
+    assert {"motionmae_core/motion/engine.py", "motionmae_core/runtime/network.py"} <= names
     for name, source in core_sources.items():
         assert not re.search(r"^\s*(import|from)\s+(torch|bpy)\b", source, re.MULTILINE), name
     # the shipped model as exported weights, which the torch-free runtime reads; never a torch checkpoint

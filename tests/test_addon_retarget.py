@@ -1,10 +1,10 @@
-"""motionmae_core.retarget: Blender pose values <-> the model's motion, against Blender's own math."""
+"""motionmae_core.motion.retarget: Blender pose values <-> the model's motion, against Blender's own math."""
 
 import numpy as np
 import pytest
 
-from motionmae_core import retarget
-from motionmae_core import rotations as R
+from motionmae_core.motion import retarget
+from motionmae_core.motion import rotations as R
 
 
 @pytest.fixture

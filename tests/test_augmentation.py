@@ -4,8 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from motionmae_core import augmentation, bvh, kinematics_torch, retarget, rotations
-from motionmae_core.skeleton import forward_kinematics_quaternion
+from motionmae_core.data import augmentation
+from motionmae_core.model import kinematics_torch
+from motionmae_core.motion import bvh, retarget, rotations
+from motionmae_core.motion.skeleton import forward_kinematics_quaternion
 
 
 @pytest.fixture(scope="module")

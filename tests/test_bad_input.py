@@ -17,8 +17,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from motionmae_core import benchmark, fill_job, windows
-from motionmae_core.cli import main
+from motionmae_core.app import fill_job
+from motionmae_core.app.cli import main
+from motionmae_core.data import windows
+from motionmae_core.evaluation import benchmark
 
 NUM_FRAMES = 30
 
@@ -190,10 +192,12 @@ def test_sigterm_while_writing_removes_what_was_half_written(filled_before, monk
 
 @pytest.mark.blender
 def test_a_truncated_blend_save_leaves_the_earlier_output(bpy_module, filled_before, monkeypatch):
+    from blender_addon import blender_jobs
+
     take, output, before = filled_before
     blend = (output / "take_filled.blend").read_bytes()
     for written, words in ((blend[: len(blend) // 2], "Blender cannot read it back"), (b"", "empty or not a .blend")):
-        monkeypatch.setattr(fill_job, "_save_blend", lambda path, written=written: path.write_bytes(written))
+        monkeypatch.setattr(blender_jobs, "save_blend", lambda path, written=written: path.write_bytes(written))
         result = fill(take, output)
         assert result.exit_code == 1
         assert "Error: saving take_filled.blend failed (a full disk?)" in result.output and words in result.output
@@ -235,7 +239,7 @@ def test_pack_refuses_a_folder_it_cannot_write_before_reading(bandai_folder, tmp
     for pack, words in cases.items():
         result = CliRunner().invoke(main, ["pack", str(bandai_folder), str(pack)])
         assert result.exit_code == 2 and words in result.output, result.output
-    monkeypatch.setattr("motionmae_core.cli.os.access", lambda path, mode: not mode & os.W_OK)
+    monkeypatch.setattr("motionmae_core.app.cli.os.access", lambda path, mode: not mode & os.W_OK)
     result = CliRunner().invoke(main, ["pack", str(bandai_folder), str(tmp_path / "new" / "train.npz")])
     assert result.exit_code == 2 and f"cannot write {tmp_path / 'new' / 'train.npz'}: {tmp_path} is not writable" in (
         result.output

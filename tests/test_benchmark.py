@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from motionmae_core import baselines, benchmark, rotations, windows
-from motionmae_core.cli import main
-from motionmae_core.skeleton import Skeleton
+from motionmae_core.app.cli import main
+from motionmae_core.data import windows
+from motionmae_core.evaluation import benchmark
+from motionmae_core.motion import baselines, rotations
+from motionmae_core.motion.skeleton import Skeleton
 
 BANDAI_SUBSET = [f"dataset-2_walk_normal_{number:03d}.bvh" for number in (1, 2, 3, 5, 10)]
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from test_bone_names import expected
 
-from motionmae_core import bone_names
-from motionmae_core.skeleton import Skeleton
+from motionmae_core.motion import bone_names
+from motionmae_core.motion.skeleton import Skeleton
 
 JOINTS = bone_names.BANDAI_NAMCO_2_JOINTS
 MIXAMO_LIMBS = (

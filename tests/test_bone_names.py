@@ -1,4 +1,4 @@
-"""Detect Bone Map's name matching (:mod:`motionmae_core.bone_names`, no bpy) on the naming conventions
+"""Detect Bone Map's name matching (:mod:`motionmae_core.motion.bone_names`, no bpy) on the naming conventions
 of real rigs (issue 21): which bone of each rig stands for each of the shipped model's 21 joints.
 
 Each rig is an indented outline of its bones; a line with ``{s}`` (``L``/``R``), ``{l}`` (``l``/``r``),
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import pytest
 
-from motionmae_core import bone_names
+from motionmae_core.motion import bone_names
 
 JOINTS = bone_names.BANDAI_NAMCO_2_JOINTS
 SIDE_FIELDS = {

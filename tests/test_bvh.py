@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from motionmae_core import rotations
-from motionmae_core.bvh import BVHError, parse_bvh, read_bvh, write_bvh
-from motionmae_core.skeleton import Motion, Skeleton
+from motionmae_core.motion import rotations
+from motionmae_core.motion.bvh import BVHError, parse_bvh, read_bvh, write_bvh
+from motionmae_core.motion.skeleton import Motion, Skeleton
 
 # root: 6 channels with the positions interleaved (Euler order YXZ); Arm: 3 channels XYZ;
 # Leg: 6 channels, rotations ZYX before positions; Foot: lower-case names, ZXY; two End Sites

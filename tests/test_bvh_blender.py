@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from motionmae_core.bvh import read_bvh, write_bvh
+from motionmae_core.motion.bvh import read_bvh, write_bvh
 
 pytestmark = [pytest.mark.real_data, pytest.mark.blender]
 

@@ -9,7 +9,8 @@ import pytest
 import torch
 from test_model import FRAMES, make_model, smooth_motion
 
-from motionmae_core.checkpoint import (
+from motionmae_core.model import masking
+from motionmae_core.model.checkpoint import (
     FORMAT,
     CheckpointError,
     load_checkpoint,
@@ -17,7 +18,6 @@ from motionmae_core.checkpoint import (
     load_phase_model,
     save_checkpoint,
 )
-from motionmae_core.model import masking
 
 
 @pytest.fixture
@@ -142,9 +142,9 @@ def test_a_file_that_would_run_code_is_refused(tmp_path, capsys):
 def test_saving_without_optimizer_keeps_the_model(tmp_path):
     import torch
 
-    from motionmae_core.checkpoint import load_checkpoint, load_model, save_checkpoint, save_without_optimizer
     from motionmae_core.model import MotionMAE, model_config
-    from motionmae_core.skeleton import Skeleton
+    from motionmae_core.model.checkpoint import load_checkpoint, load_model, save_checkpoint, save_without_optimizer
+    from motionmae_core.motion.skeleton import Skeleton
 
     skeleton = Skeleton(("Hips", "Spine"), [-1, 0], [[0, 0, 0], [0, 10, 0]])
     config = model_config("tiny", decoder="K")

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from motionmae_core import baselines, engine, rotations
-from motionmae_core.skeleton import Motion, Skeleton
+from motionmae_core.motion import baselines, engine, rotations
+from motionmae_core.motion.skeleton import Motion, Skeleton
 
 
 def make_motion(num_frames=150, seed=0) -> Motion:

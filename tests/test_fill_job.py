@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from motionmae_core import example, fill_job, rotations
-from motionmae_core.bvh import read_bvh
-from motionmae_core.cli import main
+from motionmae_core.app import example, fill_job
+from motionmae_core.app.cli import main
+from motionmae_core.motion import rotations
+from motionmae_core.motion.bvh import read_bvh
 
 TEST_CLIP = "dataset-2_raise-up-right-hand_normal_005.bvh"
 

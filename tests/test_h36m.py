@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motionmae_core import h36m
+from motionmae_core.data import h36m
 
 SKELETON_JSON = Path(__file__).resolve().parents[2] / "shared" / "data" / "h3.6m" / "skeleton.json"
 
@@ -131,7 +131,7 @@ def write_sequence(path: Path, num_frames: int, values_per_frame: int = 99):
 
 def test_missing_files_are_reported_not_raised(tmp_path, caplog):
     write_sequence(tmp_path / "S1" / "walking_1.txt", 6)
-    with caplog.at_level(logging.WARNING, logger="motionmae_core.h36m"):
+    with caplog.at_level(logging.WARNING, logger="motionmae_core.data.h36m"):
         sequences, missing = h36m.load_h36m_subjects(tmp_path, [1, "S9"], actions=["walking"])
     assert list(sequences) == [("S1", "walking", 1)] and sequences["S1", "walking", 1].shape == (6, 99)
     assert missing == [tmp_path / "S1" / "walking_2.txt", tmp_path / "S9" / "walking_1.txt",

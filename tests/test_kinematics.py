@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from motionmae_core import kinematics_torch, rotations, rotations_torch
-from motionmae_core import skeleton as kinematics
-from motionmae_core.skeleton import Skeleton
+from motionmae_core.model import kinematics_torch, rotations_torch
+from motionmae_core.motion import rotations
+from motionmae_core.motion import skeleton as kinematics
+from motionmae_core.motion.skeleton import Skeleton
 
 
 @pytest.fixture
@@ -78,7 +79,7 @@ def test_torch_forward_kinematics_is_differentiable(chain):
     local = torch.as_tensor(
         rotations.quaternion_to_rotation_6d(local_quaternions), dtype=torch.float32
     ).requires_grad_()
-    from motionmae_core import rotations_torch
+    from motionmae_core.model import rotations_torch
 
     _, positions = kinematics_torch.forward_kinematics(
         rotations_torch.rotation_6d_to_matrix(local),
@@ -92,7 +93,8 @@ def test_torch_forward_kinematics_is_differentiable(chain):
 
 
 def test_mirror_symmetry_of_the_human36m_and_bandai_namco_skeletons(bandai_dir):
-    from motionmae_core import bvh, prediction
+    from motionmae_core.evaluation import prediction
+    from motionmae_core.motion import bvh
 
     symmetry = prediction.prediction_skeleton().mirror_symmetry()
     names = prediction.prediction_skeleton().names

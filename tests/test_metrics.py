@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from motionmae_core import rotations
-from motionmae_core.metrics import l2p, l2q, npss
+from motionmae_core.evaluation.metrics import l2p, l2q, npss
+from motionmae_core.motion import rotations
 
 
 @pytest.fixture

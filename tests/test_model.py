@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from motionmae_core import baselines, framing, rotations_torch
-from motionmae_core.model import MotionMAE, PeriodicAutoencoder, masking, model_config, preparation
+from motionmae_core.model import MotionMAE, PeriodicAutoencoder, masking, model_config, preparation, rotations_torch
 from motionmae_core.model.config import DECODERS, ModelConfig, PhaseConfig
 from motionmae_core.model.motionmae import FeatureStatistics
 from motionmae_core.model.phase import motion_curves
-from motionmae_core.skeleton import Skeleton
+from motionmae_core.motion import baselines, framing
+from motionmae_core.motion.skeleton import Skeleton
 
 # the Bandai-Namco-2 hierarchy (21 joints once the static root is folded)
 PARENTS = [-1, 0, 1, 2, 3, 2, 5, 6, 7, 2, 9, 10, 11, 0, 13, 14, 15, 0, 17, 18, 19]
@@ -367,8 +367,8 @@ def test_tiny_model_overfits_one_clip():
 
 
 def test_the_engine_fills_a_long_clip_with_the_model():
-    from motionmae_core import engine
-    from motionmae_core.skeleton import Motion
+    from motionmae_core.motion import engine
+    from motionmae_core.motion.skeleton import Motion
 
     model, _ = make_model("K+P")
     root, quaternions = smooth_motion(1, frames=150)

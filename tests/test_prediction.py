@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from motionmae_core import framing, h36m, prediction, rotations, windows
-from motionmae_core.cli import main
-from motionmae_core.skeleton import Skeleton, forward_kinematics_quaternion
+from motionmae_core.app.cli import main
+from motionmae_core.data import h36m, windows
+from motionmae_core.evaluation import prediction
+from motionmae_core.motion import framing, rotations
+from motionmae_core.motion.skeleton import Skeleton, forward_kinematics_quaternion
 
 S5_MISSING = {"discussion_1", "discussion_2", "directions_1", "sittingdown_1", "waiting_1", "waiting_2"}
 # Martinez et al. 2017, Table 1: zero-velocity Euler error at 80, 160, 320, 400 ms on the 8 SRNN test windows

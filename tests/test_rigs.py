@@ -9,7 +9,7 @@ a Bandai-Namco-2 test clip through this file's own retarget (each bone's
 global rotation follows its joint's, relative to the rest alignment), keep
 keys on some frames, fill, and read the result back through Blender's own
 pose evaluation onto the model's skeleton. Each rig's rest pose is the
-model's natural pose (:func:`motionmae_core.retarget.natural_pose`, the
+model's natural pose (:func:`motionmae_core.motion.retarget.natural_pose`, the
 dataset's twist conventions) with the legs straightened and the arms turned
 out, scaled per body part; the add-on must find it again from the bones'
 heads and tails alone.
@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motionmae_core import baselines, bone_names, bvh, engine, framing, retarget
-from motionmae_core import rotations as R
-from motionmae_core.skeleton import Motion, Skeleton, forward_kinematics
+from motionmae_core.motion import baselines, bone_names, bvh, engine, framing, retarget
+from motionmae_core.motion import rotations as R
+from motionmae_core.motion.skeleton import Motion, Skeleton, forward_kinematics
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "motionmae_core" / "weights"
 METHODS = ["interpolation", *sorted(path.name for path in WEIGHTS_DIR.glob("*.npz"))]
@@ -38,7 +38,7 @@ DOWN = np.array([0.0, -1.0, 0.0])
 
 
 class SkeletonInterpolation:
-    """Interpolation between keys, shaped like a model (:class:`motionmae_core.engine.MotionModel`):
+    """Interpolation between keys, shaped like a model (:class:`motionmae_core.motion.engine.MotionModel`):
     the fill takes the model's path (bone map, rest alignment, windows) and works on its skeleton."""
 
     window_length = 64

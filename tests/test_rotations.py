@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from motionmae_core import rotations as R
-from motionmae_core import rotations_torch as RT
+from motionmae_core.model import rotations_torch as RT
+from motionmae_core.motion import rotations as R
 
 ORDERS = ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX", "ZXZ", "XYX"]
 

@@ -19,11 +19,13 @@ from test_model import make_skeleton
 from torch import nn
 
 import build_addon
-from motionmae_core import bvh, engine, export, runtime, windows
-from motionmae_core.checkpoint import load_model, save_checkpoint
-from motionmae_core.model import MotionMAE, PeriodicAutoencoder, masking, model_config
+from motionmae_core import runtime
+from motionmae_core.data import windows
+from motionmae_core.model import MotionMAE, PeriodicAutoencoder, export, masking, model_config
+from motionmae_core.model.checkpoint import load_model, save_checkpoint
 from motionmae_core.model.config import ATTENTION_KINDS, DECODERS, MODEL_SIZES, ModelConfig
 from motionmae_core.model.motionmae import FEATURES_PER_TOKEN, FeatureStatistics
+from motionmae_core.motion import bvh, engine
 from motionmae_core.runtime import layers, weights
 
 # test-split clips (numbers divisible by 5) of several kinds of motion: 6 + 2 + 4 + 1 windows of 65 frames
@@ -241,7 +243,7 @@ def test_engine_fill_with_the_runtime_equals_the_torch_model(bandai_dir, real_wi
     known[::10] = True
     known[45:50, 5:9] = True  # a partial key: an arm
     expected = engine.fill_motion(motion, known, torch_model)
-    actual = engine.fill_motion(motion, known, engine.load_model(npz))
+    actual = engine.fill_motion(motion, known, runtime.load_model(npz))
     assert np.abs(actual.local_quaternions - expected.local_quaternions).max() <= ROTATION_TOLERANCE
     assert np.abs(actual.root_positions - expected.root_positions).max() <= ROOT_TOLERANCE
     assert np.array_equal(actual.local_quaternions[known], motion.local_quaternions[known])
@@ -259,14 +261,17 @@ import sys
 sys.modules["torch"] = None  # any import of torch now raises ImportError
 import numpy as np
 import motionmae_core.runtime
-from motionmae_core import engine
+from motionmae_core.motion import engine
+from motionmae_core.motion.skeleton import Motion
 model = motionmae_core.runtime.load_model({str(npz)!r})
 known = np.zeros((1, 65, {skeleton.num_joints}), dtype=bool)
 known[:, :10] = known[:, -1] = True
 quaternions = np.tile([1.0, 0.0, 0.0, 0.0], (1, 65, {skeleton.num_joints}, 1))
 root, filled = model.complete(np.zeros((1, 65, 3)), quaternions, known)
 assert np.isfinite(filled).all() and filled.shape == quaternions.shape
-assert type(engine.load_model({str(npz)!r})).__name__ == "RuntimeModel"
+motion = Motion(model.skeleton, np.zeros((100, 3)), np.tile(quaternions[0, :1], (100, 1, 1)), 1 / 30)
+keys = (np.arange(100) % 10 == 0)[:, None].repeat({skeleton.num_joints}, axis=1)
+assert np.isfinite(engine.fill_motion(motion, keys, model).local_quaternions).all()
 print(sorted(name for name in sys.modules if name.startswith("torch")))
 """
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=False)
@@ -283,7 +288,7 @@ import numpy as np
 bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.extensions.package_install_files(filepath=sys.argv[1], repo="user_default", enable_on_install=True)
 core = importlib.import_module("bl_ext.user_default.motionmae.core")
-model = core.load_model(sys.argv[2])
+model = core.runtime.load_model(sys.argv[2])
 window = np.load(sys.argv[3])
 root, quaternions = model.complete(window["root"], window["quaternions"], window["known"])
 np.savez(sys.argv[4], root=root, quaternions=quaternions, module=np.array(type(model).__module__))

@@ -9,8 +9,9 @@ from click.testing import CliRunner
 from torch.nn.attention import SDPBackend, sdpa_kernel
 from torch.utils.flop_counter import FlopCounterMode
 
-from motionmae_core import engine, export, speed
-from motionmae_core.model import MotionMAE, model_config
+from motionmae_core import runtime
+from motionmae_core.evaluation import speed
+from motionmae_core.model import MotionMAE, export, model_config
 from motionmae_core.model.config import ATTENTION_KINDS
 
 
@@ -51,8 +52,8 @@ def test_inference_and_training_speeds_are_measured():
 
 
 def test_fill_scaling_fills_in_a_fresh_process_and_measures_its_memory():
-    row = speed.fill_scaling(engine.shipped_model_path(), frames=80)
-    # windows every quarter window and one on each of the 8 gaps, then the held-out refill's
+    row = speed.fill_scaling(runtime.shipped_model_path(), frames=80)
+    # windows every half window, then the held-out refill's
     assert row.frames == 80 and row.windows >= 2 and row.seconds > 0
     assert 0 < row.rss_before_mb <= row.peak_rss_mb < 1024  # this process's own, not the parent's (torch)
 
@@ -94,6 +95,8 @@ def test_fill_sizes_option():
 def test_blender_fill_is_timed_end_to_end(bpy_module):
     torch.manual_seed(0)
     model = MotionMAE(model_config("tiny"), speed.benchmark_skeleton()).eval()
-    report = speed.blender_fill(model, frames=200)
+    from blender_addon import blender_jobs
+
+    report = blender_jobs.time_fill(model, frames=200)
     assert report.gaps == 20 and report.frames == 200 - 21 and report.bones == 21  # keys on 1, 11, ..., 191, 200
     assert report.seconds > 0

@@ -10,9 +10,9 @@ import sys
 import pytest
 from test_training import CLIPS
 
-from motionmae_core import training
-from motionmae_core.checkpoint import load_checkpoint, load_model
-from motionmae_core.training import TrainingConfig
+from motionmae_core.model.checkpoint import load_checkpoint, load_model
+from motionmae_core.training import stages as training
+from motionmae_core.training.stages import TrainingConfig
 
 
 @pytest.mark.real_data

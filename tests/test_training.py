@@ -10,10 +10,11 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from motionmae_core import benchmark, prediction, training
-from motionmae_core.checkpoint import load_checkpoint, load_model
+from motionmae_core.evaluation import benchmark, prediction
 from motionmae_core.model import masking
-from motionmae_core.training import TrainingConfig, learning_rate, step_generator
+from motionmae_core.model.checkpoint import load_checkpoint, load_model
+from motionmae_core.training import stages as training
+from motionmae_core.training.stages import TrainingConfig, learning_rate, step_generator
 
 # 25 clips: 20 in the train split (one of them held out for validation), 5 in the test split
 CLIPS = [f"dataset-2_walk_active_{number:03d}.bvh" for number in range(1, 26)]

@@ -5,9 +5,10 @@ import os
 import numpy as np
 import pytest
 
-from motionmae_core import rotations, windows
-from motionmae_core.bvh import read_bvh, write_bvh
-from motionmae_core.skeleton import Motion, Skeleton, forward_kinematics, forward_kinematics_quaternion
+from motionmae_core.data import windows
+from motionmae_core.motion import rotations
+from motionmae_core.motion.bvh import read_bvh, write_bvh
+from motionmae_core.motion.skeleton import Motion, Skeleton, forward_kinematics, forward_kinematics_quaternion
 
 BANDAI_SUBSET = [f"dataset-2_walk_normal_{number:03d}.bvh" for number in (1, 2, 5, 10)]
 
@@ -246,7 +247,7 @@ def test_clip_pack_reads_in_place_of_its_folder(tmp_path):
 def test_pack_command_writes_a_pack_and_refuses_an_empty_folder(tmp_path, monkeypatch):
     from click.testing import CliRunner
 
-    from motionmae_core.cli import main
+    from motionmae_core.app.cli import main
 
     monkeypatch.setenv("MOTIONMAE_CACHE", str(tmp_path / "cache"))
     data = tmp_path / "data"

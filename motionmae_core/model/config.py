@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 ATTENTION_KINDS = ("divided", "joint")
 # B: linear heads straight from the encoder; K: position block, IK block and forward kinematics;
-# +P: the phase loss of a frozen periodic autoencoder (METHOD.md, the paper's decoder ablation)
+# +P: the phase loss of a frozen periodic autoencoder (docs/method.md, the paper's decoder ablation)
 DECODERS = ("B", "K", "B+P", "K+P")
 
 

@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import torch
 
-CONTEXT_FRAMES = 10  # LAFAN1 in-betweening: frames 0..9 known, then the transition, then the target
+from ..motion.framing import CONTEXT_FRAMES
+
 TRANSITION_LENGTHS = (5, 45)
-# fine-tuning mixture: one model serves in-betweening, keyframe infill and prediction; a model
-# fine-tuned on 55 / 35 / 10 (session 5) had 1-4 % less in-betweening L2P but 2-5 % more keyframe
-# L2P and 1-2 % more prediction error than session 4's model, which these made
+# fine-tuning mixture: one model serves in-betweening, keyframe infill and prediction; fine-tuned on
+# 55 / 35 / 10 instead, a model had 1-4 % less in-betweening L2P but 2-5 % more keyframe L2P and
+# 1-2 % more prediction error (MODEL_CARD.md)
 FINETUNE_MIXTURE = {"inbetweening": 0.45, "keyframes": 0.4, "prediction": 0.15}
 
 

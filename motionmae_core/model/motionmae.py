@@ -1,4 +1,4 @@
-"""MotionMAE: a kinematics-and-phase-aware masked autoencoder for motion (METHOD.md).
+"""MotionMAE: a kinematics-and-phase-aware masked autoencoder for motion (docs/method.md).
 
 Every (frame, joint) of a window is a token: the joint's global position and
 local 6D rotation, normalised and embedded; a learnable mask embedding marks
@@ -8,15 +8,15 @@ followed by a prototype-residual block) mixes them, and a decoder turns every
 token back into a pose: a position block, an IK block and forward kinematics
 on the model's skeleton ("K"), or plain linear heads ("B").
 
-Our one departure from METHOD.md: a hidden token is not the mask embedding
+Our one departure from docs/method.md: a hidden token is not the mask embedding
 alone but the mask embedding added to the embedding of a first guess there,
 a cubic curve between the keys and, beyond the outermost keys, the motion
 there slowing to a stop (``baselines.first_guess``, what the engine already
 computes), and the decoder predicts corrections to that guess, starting
 from zero. A model trained for an hour on a CPU then starts at
 interpolation's quality and learns what interpolation misses, instead of first having to learn to
-interpolate (session 1: the plain form stayed worse than interpolation on
-short gaps and dense keys after 70 CPU minutes).
+interpolate (the plain form stayed worse than interpolation on short gaps
+and dense keys after 70 CPU minutes).
 
 The modules are deliberately plain so that a numpy runtime can re-implement
 inference from the weights by parameter name: Linear, LayerNorm (eps 1e-5),
@@ -35,11 +35,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .. import rotations_torch
-from ..engine import REFERENCE_FRAME
-from ..kinematics_torch import forward_kinematics
-from ..skeleton import Skeleton
+from ..motion.framing import REFERENCE_FRAME
+from ..motion.skeleton import Skeleton
+from . import rotations_torch
 from .config import ModelConfig
+from .kinematics_torch import forward_kinematics
 from .phase import PeriodicAutoencoder
 from .preparation import apply_transform, canonical_transform, first_guess
 

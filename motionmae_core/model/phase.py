@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..framing import FACING_AXIS
+from ..motion.framing import FACING_AXIS
 from .config import PhaseConfig
 
 

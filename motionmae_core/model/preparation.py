@@ -2,7 +2,7 @@
 
 At inference the engine (numpy) fills every unknown value with a first guess,
 a cubic curve between keys and damped extrapolation beyond them, and puts
-each window in the canonical frame of that guess (:mod:`motionmae_core.framing`). Training does the same here, on
+each window in the canonical frame of that guess (:mod:`motionmae_core.motion.framing`). Training does the same here, on
 batches of ground-truth windows and their known masks, so that the model
 never learns from anything it will not have at inference: the centre and
 facing of a window come from the keys and the guess, not from the hidden
@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import torch
 
-from .. import rotations_torch
-from ..baselines import BEND_FRAMES, EXTRAPOLATION_DECAY
-from ..framing import FACING_AXIS
+from ..motion.baselines import BEND_FRAMES, EXTRAPOLATION_DECAY
+from ..motion.framing import FACING_AXIS
+from . import rotations_torch
 
 
 def previous_and_next_keys(known: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -44,7 +44,7 @@ def interpolate_between_keys(
     root_positions: torch.Tensor, local_quaternions: torch.Tensor, known: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Root positions (B, T, 3), local quaternions (B, T, J, 4), known (B, T, J) -> the same with
-    every unknown value replaced as :func:`motionmae_core.baselines.interpolate_between_keys`
+    every unknown value replaced as :func:`motionmae_core.motion.baselines.interpolate_between_keys`
     does: SLERP per joint between its neighbouring keys, LERP of the root position, the nearest
     key held before the first and after the last; a joint with no key keeps its values."""
     frames = known.shape[1]
@@ -73,7 +73,7 @@ def interpolate_between_keys(
 def cubic_between_keys(
     root_positions: torch.Tensor, local_quaternions: torch.Tensor, known: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`motionmae_core.baselines.cubic_between_keys` in torch: interpolation between keys bent
+    """:func:`motionmae_core.motion.baselines.cubic_between_keys` in torch: interpolation between keys bent
     into a Hermite curve whose tangent at a key is the mean of the slopes into and out of it."""
     positions, quaternions = interpolate_between_keys(root_positions, local_quaternions, known)
     frames = known.shape[1]
@@ -120,7 +120,7 @@ def cubic_between_keys(
 def first_guess(
     root_positions: torch.Tensor, local_quaternions: torch.Tensor, known: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`motionmae_core.baselines.first_guess` in torch: the cubic between keys, and beyond a
+    """:func:`motionmae_core.motion.baselines.first_guess` in torch: the cubic between keys, and beyond a
     joint's outermost keys the motion between its two outermost keys, slowing down."""
     positions, quaternions = cubic_between_keys(root_positions, local_quaternions, known)
     frames = known.shape[1]
@@ -158,7 +158,7 @@ def canonical_transform(
     root_positions: torch.Tensor, root_quaternions: torch.Tensor, reference_frame: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Root positions (B, T, 3) and root quaternions (B, T, 4) -> the (offset (B, 3), turn (B, 4))
-    of :func:`motionmae_core.framing.canonical_transform` with the centre over all frames."""
+    of :func:`motionmae_core.motion.framing.canonical_transform` with the centre over all frames."""
     centre = root_positions.mean(dim=1)
     offset = torch.stack([-centre[:, 0], torch.zeros_like(centre[:, 0]), -centre[:, 2]], dim=-1)
     reference = root_quaternions[:, reference_frame]

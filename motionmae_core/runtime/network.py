@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import rotations
-from ..skeleton import forward_kinematics
+from ..motion import rotations
+from ..motion.skeleton import forward_kinematics
 from .layers import ACTIVATIONS, MLP, Attention, LayerNorm, Linear, standardise
 from .weights import RuntimeWeights
 

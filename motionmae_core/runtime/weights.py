@@ -1,6 +1,6 @@
 """The exported weights file: one .npz of plain arrays, read without pickle.
 
-:mod:`motionmae_core.export` writes it from a torch checkpoint; it holds
+:mod:`motionmae_core.model.export` writes it from a torch checkpoint; it holds
 
 - ``format``, ``version``: what the file is;
 - ``config``: the model configuration as a JSON string;
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..skeleton import Skeleton
+from ..motion.skeleton import Skeleton
 from .layers import ACTIVATIONS
 
 FORMAT = "motionmae-runtime-weights"

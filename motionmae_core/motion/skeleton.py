@@ -3,7 +3,7 @@
 A skeleton lists joints in an order where every parent comes before its
 children; joint 0 is the root. Offsets are the constant translations of each
 joint in its parent's frame (the root's offset is unused: the root's global
-position is part of the motion). :mod:`motionmae_core.kinematics_torch`
+position is part of the motion). :mod:`motionmae_core.model.kinematics_torch`
 holds the same kinematics in torch.
 """
 

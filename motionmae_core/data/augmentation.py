@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from . import rotations_torch
-from .kinematics_torch import mirror_motion
-from .skeleton import MirrorSymmetry, Skeleton, forward_kinematics_quaternion
+from ..model import rotations_torch
+from ..model.kinematics_torch import mirror_motion
+from ..motion.skeleton import MirrorSymmetry, Skeleton, forward_kinematics_quaternion
 
 
 @dataclass(frozen=True)

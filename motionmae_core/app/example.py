@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import rotations
-from .skeleton import Motion, Skeleton, forward_kinematics
+from ..motion import rotations
+from ..motion.skeleton import Motion, Skeleton, forward_kinematics
 
 KEY_FRAMES = (0, 18, 36, 54, 71)
 FRAME_TIME = 1 / 30

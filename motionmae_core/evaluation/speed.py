@@ -1,4 +1,4 @@
-"""How fast MotionMAE runs: the SPEED protocol (BENCHMARK.md section 4).
+"""How fast MotionMAE runs: the SPEED protocol (docs/benchmark.md section 5).
 
 - Inference: 65-frame windows at batch 1 and at the engine's batch
   (``engine.WINDOWS_PER_BATCH``), on the CPU, through the torch model's
@@ -30,7 +30,6 @@ import os
 import statistics as stats
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,13 +38,15 @@ import click
 import numpy as np
 import torch
 
-from . import bone_names, engine, export, rotations, rotations_torch, runtime
-from .model import masking
-from .model.config import MODEL_SIZES, ModelConfig, model_config
-from .model.motionmae import FEATURES_PER_TOKEN, MotionMAE
-from .model.phase import PeriodicAutoencoder
+from .. import runtime
+from ..app.blender import blender_function
+from ..model import export, masking, rotations_torch
+from ..model.config import MODEL_SIZES, ModelConfig, model_config
+from ..model.motionmae import FEATURES_PER_TOKEN, MotionMAE
+from ..model.phase import PeriodicAutoencoder
+from ..motion import bone_names, engine
+from ..motion.skeleton import Skeleton
 from .provenance import provenance_line
-from .skeleton import Motion, Skeleton
 
 BATCH_SIZE = 16  # the training batch (per process) of training.TrainingConfig
 
@@ -196,51 +197,15 @@ def benchmark_skeleton() -> Skeleton:
     return Skeleton(bone_names.BANDAI_NAMCO_2_JOINTS, np.array(bone_names.BANDAI_NAMCO_2_PARENTS), offsets)
 
 
-def blender_fill(model: MotionMAE, frames: int = 1000, key_every: int = 10):
-    """The add-on's report (with its seconds, end to end: read keys, infer with the runtime,
-    write keys) of filling every gap of a ``frames``-frame action keyed every ``key_every``
-    frames and on its last, in ``bpy``."""
-    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="motionmae-blender-"))
-    import bpy
-
-    import blender_addon
-    from blender_addon import fill, keys
-
-    from .bvh import write_bvh
-
-    rng = np.random.default_rng(0)
-    skeleton = model.skeleton
-    mean_pose = rotations.rotation_6d_to_quaternion(model.rotation_mean.cpu().numpy().astype(np.float64))
-    swing = 0.3 * np.sin(np.arange(frames)[:, None, None] * rng.uniform(0.03, 0.1, (1, skeleton.num_joints, 3)))
-    local_quaternions = rotations.quaternion_multiply(mean_pose, rotations.axis_angle_to_quaternion(swing))
-    root_positions = model.position_mean[0].cpu().numpy() + np.arange(frames)[:, None] * [1.0, 0.0, 0.0]
-    motion = Motion(skeleton, root_positions, local_quaternions, 1 / 30, "speed")
-    runtime_model = runtime.model_from_arrays(export.runtime_arrays(model))
-
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.preferences.addon_enable(module="io_anim_bvh")
-    blender_addon.register()
-    try:
-        with tempfile.TemporaryDirectory() as folder:
-            path = Path(folder) / "speed.bvh"
-            write_bvh(path, motion)
-            bpy.ops.import_anim.bvh(filepath=str(path), rotate_mode="QUATERNION", update_scene_fps=True)
-        armature = bpy.context.object
-        keyed_frames = np.unique(np.append(np.arange(1, frames + 1, key_every), frames))
-        keys.keep_keys(keys.action_fcurves(armature), keyed_frames, keys.KeyStyle())
-        return fill.fill_gaps(armature, bpy.context.scene, method=runtime_model)
-    finally:
-        blender_addon.unregister()
-
-
 # One fill in a fresh process that never imports torch (as in Blender): argv frames, key_every, model path;
 # prints the fill's seconds, the windows the model ran, and the process's peak resident memory, as JSON.
 FILL_IN_A_FRESH_PROCESS = """
 import json, resource, sys, time
 from pathlib import Path
 import numpy as np
-from motionmae_core import engine, rotations, runtime
-from motionmae_core.skeleton import Motion
+from motionmae_core.motion import engine, rotations
+from motionmae_core import runtime
+from motionmae_core.motion.skeleton import Motion
 
 frames, key_every = int(sys.argv[1]), int(sys.argv[2])
 model = runtime.load_model(sys.argv[3])
@@ -286,7 +251,7 @@ def fill_scaling(model_path: Path, frames: int, key_every: int = 10) -> FillScal
     """``engine.fill_motion`` with the runtime model of ``model_path`` on a synthetic ``frames``-frame take (the
     model's mean pose swinging, the root walking) keyed every ``key_every`` frames and on its last, timed in a
     fresh process."""
-    package_root = str(Path(__file__).resolve().parents[1])
+    package_root = str(Path(__file__).resolve().parents[2])
     environment = {**os.environ, "PYTHONPATH": os.pathsep.join([package_root, os.environ.get("PYTHONPATH", "")])}
     result = subprocess.run(
         [sys.executable, "-c", FILL_IN_A_FRESH_PROCESS, str(frames), str(key_every), str(model_path)],
@@ -356,7 +321,7 @@ def speed_table(
         ]
     lines.append(f"{f'training, windows/s (batch {BATCH_SIZE})':<48}{training:>12.1f}")
     if blender:
-        report = blender_fill(model)
+        report = blender_function("time_fill")(model)
         lines.append(f"{'Blender, fill a 1,000-frame action, s':<48}{report.seconds:>12.2f}")
         lines.append(f"  ({report.message()}, keys every 10th frame, runtime model)")
     if fill_sizes:
@@ -405,11 +370,11 @@ def add_speed_command(group: click.Group) -> None:
         skip_100k: bool,
     ):
         """Time inference (torch and the torch-free runtime), training, fills of growing takes and (with
-        --blender) the add-on: BENCHMARK.md section 4."""
+        --blender) the add-on: docs/benchmark.md section 5."""
         torch.set_num_threads(threads)
         sizes = fill_sizes_option(fill_sizes, skip_100k)
         if checkpoint is not None:
-            from .checkpoint import load_model
+            from ..model.checkpoint import load_model
 
             try:
                 model, label = load_model(checkpoint), str(checkpoint)
@@ -420,7 +385,7 @@ def add_speed_command(group: click.Group) -> None:
             model, label = MotionMAE(model_config(size), benchmark_skeleton()).eval(), f"{size} (random weights)"
         try:
             table = speed_table(
-                label, model, repeats, training_steps, threads, blender, sizes, engine.shipped_model_path()
+                label, model, repeats, training_steps, threads, blender, sizes, runtime.shipped_model_path()
             )
         except ImportError as error:
             raise click.ClickException(f"--blender needs bpy and the add-on: {error}") from error

@@ -25,17 +25,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
 from . import baselines, framing, rotations
+from .framing import REFERENCE_FRAME
 from .skeleton import Motion, Skeleton, forward_kinematics_quaternion
 
 BASELINES = {"interpolation": baselines.interpolate_between_keys, "zero_velocity": baselines.zero_velocity}
-# models are trained with the facing taken at the last of 10 context frames (BENCHMARK.md)
-REFERENCE_FRAME = 9
 WINDOWS_PER_BATCH = 32
 Progress = Callable[[int], None]  # told how many windows a batch of the model has just filled
 
@@ -51,31 +49,6 @@ class MotionModel(Protocol):
     def complete(
         self, root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]: ...
-
-
-WEIGHTS_DIR = Path(__file__).parent / "weights"
-
-
-def shipped_model_path() -> Path | None:
-    """The default model's exported (torch-free) weights, when this install ships them."""
-    files = sorted(WEIGHTS_DIR.glob("*.npz")) if WEIGHTS_DIR.is_dir() else []
-    return files[0] if files else None
-
-
-def load_model(path) -> MotionModel:
-    """A model file: exported torch-free weights (.npz, what Blender uses) or a torch checkpoint."""
-    path = Path(path)
-    if not path.is_file():
-        raise FillError(f"{path}: no such model file")
-    if path.suffix == ".npz":
-        from .runtime import load_model as load_runtime_model
-
-        return load_runtime_model(path)
-    try:
-        from .checkpoint import load_model as load_torch_model
-    except ImportError as error:
-        raise FillError(f"{path}: a torch checkpoint needs torch ({error}); use exported .npz weights") from error
-    return load_torch_model(path)
 
 
 def fill_motion(

@@ -11,7 +11,7 @@ from pathlib import Path
 def git_commit() -> str:
     """The checkout's commit (with '+changes' when the tree differs from it outside docs/results/,
     where the tables being written go), or 'unknown'."""
-    repo = Path(__file__).resolve().parents[1]
+    repo = Path(__file__).resolve().parents[2]
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "--short=12", "HEAD"], cwd=repo, capture_output=True, text=True, check=True

@@ -8,7 +8,7 @@ R = Rz @ Rx @ Ry) and its position channels, where present, replace its
 OFFSET for that frame.
 
 A :class:`Motion` keeps only the root's trajectory: every other joint sits at
-its constant OFFSET (BENCHMARK.md). A static dummy root with a single child
+its constant OFFSET (docs/benchmark.md). A static dummy root with a single child
 joint, such as Bandai-Namco's ``joint_Root``, is folded into that child so the
 joint that carries the motion becomes the root.
 

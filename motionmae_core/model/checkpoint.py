@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .model.config import ModelConfig
-from .model.motionmae import FeatureStatistics, MotionMAE
-from .model.phase import PeriodicAutoencoder
-from .skeleton import Skeleton
+from ..motion.skeleton import Skeleton
+from .config import ModelConfig
+from .motionmae import FeatureStatistics, MotionMAE
+from .phase import PeriodicAutoencoder
 
 FORMAT = "motionmae-checkpoint"
 # 2: hidden tokens embed the first guess, the decoder corrects it; 3: that guess is a cubic between

@@ -1,4 +1,4 @@
-"""The BN2-MIB and BN2-KEYS protocols (BENCHMARK.md sections 1 and 2).
+"""The BN2-MIB and BN2-KEYS protocols (docs/benchmark.md sections 1 and 2).
 
 Both score fill-in methods on the prepared test windows (65 frames, offset
 40). A protocol is a list of tasks; a task gives every method the same
@@ -24,11 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from . import baselines, metrics
-from .provenance import provenance_line
-from .skeleton import Motion, Skeleton, forward_kinematics_quaternion
-from .windows import (
-    CONTEXT_FRAMES,
+from ..data.windows import (
     EVALUATION_OFFSET,
     EVALUATION_WINDOW,
     MotionWindows,
@@ -37,6 +33,11 @@ from .windows import (
     l2p_statistics,
     load_windows,
 )
+from ..motion import baselines
+from ..motion.framing import CONTEXT_FRAMES
+from ..motion.skeleton import Motion, Skeleton, forward_kinematics_quaternion
+from . import metrics
+from .provenance import provenance_line
 
 Method = Callable[[np.ndarray, np.ndarray, np.ndarray, Skeleton], tuple[np.ndarray, np.ndarray]]
 
@@ -90,7 +91,7 @@ def baseline_methods() -> dict[str, Method]:
 
 def engine_method(model, frame_time: float = 1 / 30) -> Method:
     """A method that fills each window through the engine, as the add-on does."""
-    from . import engine
+    from ..motion import engine
 
     def fill(root_positions, local_quaternions, known, skeleton):
         filled_roots, filled_rotations = [], []

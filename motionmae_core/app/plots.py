@@ -10,7 +10,7 @@ matplotlib.use("Agg")  # files only; never needs a display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .skeleton import Motion  # noqa: E402
+from ..motion.skeleton import Motion  # noqa: E402
 
 COLOURS = {"ground truth": "0.55", "interpolation": "tab:orange", "MotionMAE": "tab:blue"}
 

@@ -5,15 +5,21 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import click
 import numpy as np
 
-from . import benchmark, engine, example, export, fill_job, prediction, rotations, speed, stopping, training, windows
-from .windows import DATASETS
+from .. import runtime
+from ..data import windows
+from ..data.windows import DATASETS
+from ..evaluation import benchmark, prediction, speed
+from ..model import export
+from ..motion import rotations, stopping
+from ..training import stages as training
+from . import example, fill_job
+from .blender import blender_function
 
 
 @click.group()
@@ -48,7 +54,7 @@ def main():
 )
 @click.option("--dataset", type=click.Choice(DATASETS), help="Naming scheme of the files; detected when not given.")
 def bench(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | None, protocol: str, dataset: str | None):
-    """Score the baselines (and checkpoints) on the test split: BENCHMARK.md sections 1 and 2."""
+    """Score the baselines (and checkpoints) on the test split: docs/benchmark.md sections 1 and 2."""
     _check_output_file(json_path, "--json")  # before the benchmark's minutes, not after them
     methods = _checkpoint_methods(checkpoints, benchmark.baseline_methods())
     if protocol == "keys":
@@ -97,7 +103,7 @@ def bench(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | None,
     help="Whose windows to score: the test subject, or the validation subject to choose between models.",
 )
 def bench_h36m(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | None, subject: str):
-    """Score zero velocity (and checkpoints) on H36M-PRED: BENCHMARK.md section 3."""
+    """Score zero velocity (and checkpoints) on H36M-PRED: docs/benchmark.md section 3."""
     _check_output_file(json_path, "--json")
     methods = _checkpoint_methods(checkpoints, prediction.baseline_methods(), frame_time=1.0 / prediction.FRAME_RATE_HZ)
     try:
@@ -187,7 +193,7 @@ def fill(take: Path | None, key_spec: str, model_path: Path | None, interpolatio
     """
     try:
         fill_job.check_output_dir(output_dir)  # before the work, not after it
-        model = "interpolation" if interpolation else engine.load_model(model_path or _shipped_model())
+        model = "interpolation" if interpolation else load_fill_model(model_path or _shipped_model())
         if take is None:
             motion, known_frames = example.example_motion(*_neutral_pose(model))
             truth = False
@@ -208,7 +214,7 @@ def fill(take: Path | None, key_spec: str, model_path: Path | None, interpolatio
 
 
 def _shipped_model() -> Path:
-    path = engine.shipped_model_path()
+    path = runtime.shipped_model_path()
     if path is None:
         raise click.ClickException("this install ships no model: pass --model FILE or --interpolation")
     return path
@@ -224,10 +230,8 @@ def _neutral_pose(model):
 
 def _blender_methods() -> dict:
     """Blender's own Bezier interpolation of the keys, measured in Blender when bpy is installed."""
-    # a throwaway Blender configuration: a benchmark must not touch the user's
-    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="motionmae-blender-"))
     try:
-        from blender_addon.bezier_baseline import blender_bezier_between_keys
+        blender_bezier_between_keys = blender_function("bezier_between_keys")
     except ImportError as error:
         click.echo(f"the blender_bezier baseline is left out: {error}", err=True)
         return {}
@@ -265,14 +269,26 @@ def _check_pack(path: Path) -> None:
         raise OSError(f"writing the pack failed (a full disk?): {damaged} is damaged")
 
 
+def load_fill_model(path: Path):
+    """A model file: exported torch-free weights (.npz, what Blender uses) or a torch checkpoint."""
+    if not path.is_file():
+        raise click.ClickException(f"{path}: no such model file")
+    if path.suffix != ".npz":
+        return load_checkpoint_or_exit(path)
+    try:
+        return runtime.load_model(path)
+    except (OSError, ValueError) as error:  # the loader's messages name the file
+        raise click.ClickException(str(error)) from error
+
+
 def load_checkpoint_or_exit(path: Path):
     try:
-        from .checkpoint import load_model
+        from ..model.checkpoint import load_model
     except ModuleNotFoundError as error:
-        if error.name != f"{__package__}.checkpoint":
+        if error.name != "motionmae_core.model.checkpoint":
             raise click.ClickException(f"cannot load {path}: {error}") from error
         raise click.ClickException(
-            f"cannot load {path}: this installation has no model support (motionmae_core.checkpoint is missing)"
+            f"cannot load {path}: this installation has no model support (motionmae_core.model.checkpoint is missing)"
         ) from error
     try:
         return load_model(path)

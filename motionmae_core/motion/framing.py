@@ -1,6 +1,6 @@
 """The canonical frame every window is put in before a model sees it.
 
-BENCHMARK.md section 1: the root's mean x and z over the window are moved to
+docs/benchmark.md section 1: the root's mean x and z over the window are moved to
 the origin, then the window is turned about the vertical (Y) axis so that the
 root faces +X at a reference frame, where "facing" is the root's local +Y axis
 in world space projected onto the XZ plane. The transform is rigid, so it is
@@ -13,8 +13,12 @@ import numpy as np
 
 from . import rotations
 
+# LAFAN1 in-betweening: the first CONTEXT_FRAMES frames of a window are known (then the transition, then the
+# target), and the window is faced at the last of them; models are trained so, and every window is framed so
+CONTEXT_FRAMES = 10
+REFERENCE_FRAME = CONTEXT_FRAMES - 1
 UP_AXIS = np.array([0.0, 1.0, 0.0])
-FACING_AXIS = np.array([0.0, 1.0, 0.0])  # the root's local +Y, as BENCHMARK.md defines facing
+FACING_AXIS = np.array([0.0, 1.0, 0.0])  # the root's local +Y, as docs/benchmark.md defines facing
 
 
 def facing_yaw(root_quaternions: np.ndarray) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""The in-betweening metrics of Harvey et al. 2020 (BENCHMARK.md section 1).
+"""The in-betweening metrics of Harvey et al. 2020 (docs/benchmark.md section 1).
 
 All three take batched windows with time on axis 1: ``(N, T, J, C)``, the
 predicted frames and the ground truth of the same frames. Global

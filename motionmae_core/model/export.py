@@ -17,10 +17,11 @@ import click
 import numpy as np
 from torch import nn
 
-from . import rotations, runtime
+from .. import runtime
+from ..motion import rotations
+from ..runtime.layers import LAYER_NORM_EPS
 from .checkpoint import load_model
-from .model.motionmae import MotionMAE
-from .runtime.layers import LAYER_NORM_EPS
+from .motionmae import MotionMAE
 
 ACTIVATION_NAMES = {"tanh": "gelu_tanh", "none": "gelu_erf"}  # nn.GELU's ``approximate`` -> the file's name
 CHECK_TOLERANCE = 1e-3  # on quaternion components; float32 rounding differences stay far below it

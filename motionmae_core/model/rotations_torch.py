@@ -1,6 +1,6 @@
 """Rotation conversions in torch, batched over leading dimensions.
 
-Conventions shared with :mod:`motionmae_core.rotations` (same names,
+Conventions shared with :mod:`motionmae_core.motion.rotations` (same names,
 same results):
 
 - quaternions are ``(..., 4)`` arrays ``(w, x, y, z)``, as in Blender;

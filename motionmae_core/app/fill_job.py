@@ -18,10 +18,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from . import engine, stopping
-from .bvh import parse_bvh, read_bvh, write_bvh
+from ..motion import engine, stopping
+from ..motion.bvh import parse_bvh, read_bvh, write_bvh
+from ..motion.skeleton import Motion
+from .blender import blender_function
 from .plots import plot_fill
-from .skeleton import Motion
 
 KEY_SPEC_HELP = (
     "which frames are keys: 'every:N' (every N-th frame and the last), 'gap:A-B' (every frame but A..B), "
@@ -199,56 +200,13 @@ def _busiest_hand(motion: Motion, known_frames: np.ndarray) -> str:
 
 
 def _write_blend(bvh_path: Path, blend_path: Path) -> bool:
-    """The filled take as an armature in a .blend, through Blender's own BVH importer; False without bpy."""
-    # a throwaway Blender configuration: the job must not touch the user's
-    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="motionmae-blender-"))
+    """The filled take as an armature in a .blend, in Blender (:mod:`.blender`); False without bpy."""
     try:
-        import bpy
+        write_blend = blender_function("write_blend")
     except ImportError:
         return False
-    import addon_utils  # Blender's own, importable once bpy is
-
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    addon_utils.enable("io_anim_bvh")
-    try:
-        bpy.ops.import_anim.bvh(filepath=str(bvh_path), update_scene_fps=True, update_scene_duration=True)
-    except RuntimeError as error:  # Blender reports an operator's failure so
-        raise OSError(f"Blender's BVH importer failed on the filled take: {error}") from None
-    try:
-        _save_blend(blend_path)
-    except RuntimeError as error:  # e.g. no space left on the disk
-        raise OSError(f"saving {blend_path.name} failed: {error}") from None
-    _check_written_blend(bpy, blend_path)
+    write_blend(bvh_path, blend_path)
     return True
-
-
-def _save_blend(path: Path) -> None:
-    import bpy
-
-    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True, check_existing=False)
-
-
-# an uncompressed .blend starts with BLENDER, a compressed one (the default since Blender 5.0) with zstd's magic
-BLEND_MAGICS = (b"BLENDER", b"\x28\xb5\x2f\xfd")
-
-
-def _check_written_blend(bpy, path: Path) -> None:
-    """Blender's save can leave a short file (a full disk) without an error: read it back to be sure."""
-    if _first_bytes(path, 7) not in BLEND_MAGICS and _first_bytes(path, 4) not in BLEND_MAGICS:
-        raise OSError(f"saving {path.name} failed (a full disk?): the file is empty or not a .blend")
-    try:
-        with bpy.data.libraries.load(str(path)):  # reads the whole file; links nothing
-            pass
-    except OSError as error:
-        raise OSError(f"saving {path.name} failed (a full disk?): Blender cannot read it back ({error})") from None
-
-
-def _first_bytes(path: Path, count: int) -> bytes:
-    try:
-        with open(path, "rb") as file:
-            return file.read(count)
-    except FileNotFoundError:
-        return b""
 
 
 def load_take(path: Path) -> Motion:

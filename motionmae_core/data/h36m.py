@@ -11,7 +11,7 @@ exp2xyz.m and revertCoordinateSpace.m) matter here:
 - Rotations act on row vectors: a joint sits at ``offset @ R_parent +
   position_parent`` and turns with ``R_local @ R_parent``, where ``R`` is
   Rodrigues' formula on the exponential map ``r``. In the column-vector
-  convention of :mod:`motionmae_core.skeleton` the same rotation is ``R.T``,
+  convention of :mod:`motionmae_core.motion.skeleton` the same rotation is ``R.T``,
   the exponential map ``-r``.
 - The root's six values are not its global pose but its change since the
   previous frame, expressed in that frame's root coordinates (before the
@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import rotations
-from .skeleton import Motion, Skeleton
+from ..motion import rotations
+from ..motion.skeleton import Motion, Skeleton
 
 logger = logging.getLogger(__name__)
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import torch
 
+from ..motion.skeleton import MirrorSymmetry, Skeleton
 from . import rotations_torch
-from .skeleton import MirrorSymmetry, Skeleton
 
 
 def forward_kinematics(

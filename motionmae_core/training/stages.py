@@ -38,7 +38,7 @@ The shipped ``small`` model, on 2 CPU cores (about 90 minutes in all; ``scripts/
     python -m motionmae_core.training pretrain --data DIR --out runs/small --phase runs/small/pae.pt --minutes 20
     python -m motionmae_core.training finetune --data DIR --out runs/small --init runs/small/pretrain.pt --minutes 65
 
-Our choices where METHOD.md leaves room: windows are 65 frames in both
+Our choices where docs/method.md leaves room: windows are 65 frames in both
 pre-training and fine-tuning (the paper pre-trains on 64), so one temporal
 embedding matches the 65-frame evaluation windows; the peak learning rate is
 1e-3 rather than the paper's 1e-4 (in 150-step trials of the small model 1e-3
@@ -48,7 +48,7 @@ random with replacement, seeded per step and process, so a resumed run draws
 what the uninterrupted run would have. Training windows start every 2 frames
 (Human3.6M: at both 25 Hz phases of the 50 Hz files), and where the skeleton
 is mirror-symmetric (Human3.6M's) half of each batch is mirrored. Besides
-METHOD.md's losses an L1 on the frame-to-frame steps of the completed motion
+docs/method.md's losses an L1 on the frame-to-frame steps of the completed motion
 keeps short gaps from jittering, and the phase loss weighs 0.1. The losses skip
 an in-betweening window's frames after its target, the padding an engine adds
 to a short clip and throws away (about half its hidden tokens; leaving them out
@@ -71,8 +71,10 @@ import torch.distributed
 from torch import nn
 from tqdm import tqdm
 
-from . import augmentation, prediction, rotations_torch, windows
-from .checkpoint import (
+from ..data import augmentation, windows
+from ..evaluation import prediction
+from ..model import masking, rotations_torch
+from ..model.checkpoint import (
     checkpoint_config,
     checkpoint_skeleton,
     load_checkpoint,
@@ -80,13 +82,12 @@ from .checkpoint import (
     phase_model_from_checkpoint,
     save_checkpoint,
 )
-from .kinematics_torch import forward_kinematics
-from .model import masking
-from .model.config import DECODERS, MODEL_SIZES, model_config
-from .model.motionmae import FeatureStatistics, MotionMAE
-from .model.phase import PeriodicAutoencoder, curve_statistics, motion_curves
-from .retarget import natural_pose
-from .skeleton import Skeleton
+from ..model.config import DECODERS, MODEL_SIZES, model_config
+from ..model.kinematics_torch import forward_kinematics
+from ..model.motionmae import FeatureStatistics, MotionMAE
+from ..model.phase import PeriodicAutoencoder, curve_statistics, motion_curves
+from ..motion.retarget import natural_pose
+from ..motion.skeleton import Skeleton
 
 VALIDATION_FILE_STRIDE = 20  # every 20th file of the train split is held out for validation
 VALIDATION_WINDOWS = 256
@@ -105,7 +106,7 @@ class TrainingConfig:
     learning_rate: float = 1e-3
     warmup_steps: int = 200
     # frames between the starts of training windows: 2 gives five times the distinct windows of 10
-    # (session 3's H36M model fitted its 14,800 windows while S11 stood still)
+    # (at 10, an H36M model fitted its 14,800 windows while its S11 validation error stood still)
     window_offset: int = 2
     checkpoint_every: int = 500
     validate_every: int = 500

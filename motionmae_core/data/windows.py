@@ -1,4 +1,4 @@
-"""Dataset windows as the LAFAN1 protocol prepares them (BENCHMARK.md section 1).
+"""Dataset windows as the LAFAN1 protocol prepares them (docs/benchmark.md section 1).
 
 A directory of BVH clips is split into train and test by file name, cut
 into fixed-length windows, and every window is put in the canonical frame
@@ -29,10 +29,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from . import framing, rotations
-from .skeleton import Skeleton, forward_kinematics_quaternion
+from ..motion import framing, rotations
+from ..motion.framing import CONTEXT_FRAMES, REFERENCE_FRAME
+from ..motion.skeleton import Skeleton, forward_kinematics_quaternion
 
-CONTEXT_FRAMES = 10  # the facing is taken at the last context frame
 STATISTICS_WINDOW, STATISTICS_OFFSET = 50, 20  # train split, for the L2P statistics
 EVALUATION_WINDOW, EVALUATION_OFFSET = 65, 40  # test split, for the benchmarks
 
@@ -101,7 +101,7 @@ def prepare_windows(root_positions: np.ndarray, local_quaternions: np.ndarray) -
     mean x and z over the window to the origin, then a turn about Y that takes
     the root's facing at frame 9 onto +X. Only the root changes; the other
     local rotations are relative to their parents and stay."""
-    offset, turn = framing.canonical_transform(root_positions, local_quaternions[..., 0, :], CONTEXT_FRAMES - 1)
+    offset, turn = framing.canonical_transform(root_positions, local_quaternions[..., 0, :], REFERENCE_FRAME)
     positions, root_quaternions = framing.apply_transform(root_positions, local_quaternions[..., 0, :], offset, turn)
     quaternions = local_quaternions.copy()
     quaternions[..., 0, :] = root_quaternions
@@ -276,7 +276,7 @@ def _bvh_names(data_dir: Path) -> list[str]:
 
 
 def _cache_key(data_dir: Path, names: list[str]) -> str:
-    from . import bvh
+    from ..motion import bvh
 
     stats = [(name, *_mtime_and_size(data_dir / name)) for name in names]
     # the reader's source is part of the key, so a fix to the reader invalidates old caches
@@ -291,7 +291,7 @@ def _mtime_and_size(path: Path) -> tuple[int, int]:
 
 
 def _parse_clips(data_dir: Path, names: list[str], progress: bool) -> _Clips:
-    from .bvh import read_bvh
+    from ..motion.bvh import read_bvh
 
     skeleton, frame_time = None, None
     root_positions, local_quaternions = [], []

@@ -1,6 +1,6 @@
 """Rotation conversions in numpy, batched over leading dimensions.
 
-Conventions shared with :mod:`motionmae_core.rotations_torch` (same names,
+Conventions shared with :mod:`motionmae_core.model.rotations_torch` (same names,
 same results):
 
 - quaternions are ``(..., 4)`` arrays ``(w, x, y, z)``, as in Blender;

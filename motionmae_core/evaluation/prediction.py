@@ -1,4 +1,4 @@
-"""Motion prediction: the H36M-PRED protocol (BENCHMARK.md section 3), its
+"""Motion prediction: the H36M-PRED protocol (docs/benchmark.md section 3), its
 training data, and prediction on the Bandai-Namco-2 test windows (issue 6).
 
 Human3.6M conventions, those of Mao et al. 2020 ("History repeats itself",
@@ -33,7 +33,7 @@ code: wei-mao-2019/HisRepItself) unless said otherwise:
 - MPJPE: mean over Mao et al.'s 22 joints of the 3D joint error (mm), from
   forward kinematics with the root zeroed. Their evaluation script averages
   over all 32 joints instead (10 of them constant or duplicated), which
-  gives smaller numbers; BENCHMARK.md asks for the 22.
+  gives smaller numbers; docs/benchmark.md asks for the 22.
 - Euler error: as Martinez et al. 2017 (una-dinosauria/human-motion-
   prediction): each joint's rotation matrix to their Euler angles, root
   zeroed, the dimensions whose ground truth varies (std > 1e-4) over the
@@ -59,12 +59,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from . import baselines, framing, h36m, rotations
-from .benchmark import Method, Task, fill_task_batch
-from .provenance import provenance_line
-from .skeleton import Skeleton, forward_kinematics_quaternion
-from .windows import (
-    CONTEXT_FRAMES,
+from ..data import h36m
+from ..data.windows import (
     EVALUATION_OFFSET,
     EVALUATION_WINDOW,
     MotionWindows,
@@ -72,6 +68,11 @@ from .windows import (
     load_windows,
     window_starts,
 )
+from ..motion import baselines, framing, rotations
+from ..motion.framing import CONTEXT_FRAMES
+from ..motion.skeleton import Skeleton, forward_kinematics_quaternion
+from .benchmark import Method, Task, fill_task_batch
+from .provenance import provenance_line
 
 logger = logging.getLogger(__name__)
 
@@ -79,7 +80,7 @@ FRAME_RATE_HZ = h36m.FRAME_RATE_HZ // 2
 TRAIN_SUBJECTS = ("S1", "S6", "S7", "S8", "S9")
 VALIDATION_SUBJECTS = ("S11",)
 TEST_SUBJECT = "S5"
-OBSERVED_FRAMES = 10
+OBSERVED_FRAMES = CONTEXT_FRAMES
 PREDICTED_FRAMES = 25
 HORIZONS_MS = (80, 160, 320, 400, 560, 1000)
 WINDOWS_PER_ACTION = 256

@@ -1,0 +1,153 @@
+"""The add-on's one call into the core: an armature's take, as Blender values, filled, as Blender values.
+
+The add-on reads an armature's keys into a :class:`RigTake` (each bone's
+rotation in its own rotation mode, on every frame of the take, as its
+F-curves give it) and keys what :func:`fill_rig` returns. In between, all of
+it plain numpy: the values to quaternions, the rig's pose onto the model's
+skeleton (:mod:`.retarget`), the engine, and back into each bone's rotation
+mode, with curves that stay continuous through the keys.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import engine, masks, retarget, rotations
+from .skeleton import Motion
+
+QUATERNION, AXIS_ANGLE = "QUATERNION", "AXIS_ANGLE"
+
+
+@dataclass(frozen=True)
+class BoneRotation:
+    """A bone's rotation property over the take's frames: ``values`` (T, C) in Blender's rotation ``mode``
+    (QUATERNION: w, x, y, z; AXIS_ANGLE: angle, x, y, z; an Euler order such as XYZ: x, y, z)."""
+
+    mode: str
+    values: np.ndarray
+
+    def quaternions(self) -> np.ndarray:
+        if self.mode == QUATERNION:
+            return np.asarray(self.values, dtype=np.float64)
+        if self.mode == AXIS_ANGLE:
+            return retarget.blender_axis_angle_to_quaternion(self.values)
+        return retarget.blender_euler_to_quaternion(self.values, self.mode)
+
+
+@dataclass
+class RigTake:
+    """An armature's take on the model's joints, frame t of every array being the take's t-th frame."""
+
+    mapping: retarget.Retarget  # which bones drive which joints, and how their rest poses line up
+    keyed: np.ndarray  # (T, J) a key on the joint's bone (the root's: on its rotation or its location)
+    animated: np.ndarray  # (J,) the joint's bone has keys at all
+    rotations: list[BoneRotation | None]  # per joint, its bone's rotation (None for a joint without a bone)
+    root_locations: np.ndarray  # (T, 3) the root bone's location
+    # the bones between mapped ones, which the fill leaves as they are: rig bone -> (rotation, location (T, 3))
+    chain_poses: dict[int, tuple[BoneRotation, np.ndarray]] = field(default_factory=dict)
+    frame_time: float = 1 / 30
+    name: str = ""
+
+    @property
+    def known(self) -> np.ndarray:
+        return masks.known_frames(self.keyed, self.animated)
+
+
+@dataclass(frozen=True)
+class RigFill:
+    """What to key: per joint its bone's rotation values (T, C) in the bone's mode (None without a bone),
+    the root bone's locations (T, 3), and the filled motion on the model's skeleton."""
+
+    rotations: list[np.ndarray | None]
+    root_locations: np.ndarray
+    motion: Motion
+
+
+def model_motion(take: RigTake) -> tuple[Motion, Motion]:
+    """The take on the model's skeleton: (what the engine fills, its known values from the keys; what the
+    F-curves give on every frame, the curves an animator already has)."""
+    bones, curve_bones = _bone_poses(take, take.known), _bone_poses(take, None)
+    skeleton = take.mapping.skeleton
+    return tuple(
+        Motion(skeleton, *retarget.rig_to_model(take.mapping, *poses), take.frame_time, name=take.name)
+        for poses in (bones, curve_bones)
+    )
+
+
+def fill_rig(
+    take: RigTake,
+    method,
+    lean_on_curves: bool = True,
+    progress: Callable[[float], None] | None = None,
+) -> RigFill:
+    """Fills the take where it is not known with ``method`` (a model or a baseline's name); with
+    ``lean_on_curves``, where the model does worse on held-out keys the fill leans towards the take's
+    own curves (:func:`.engine.fill_motion`). ``progress`` is told the share of the model's windows done."""
+    motion, curves = model_motion(take)
+    known = take.known
+    filled = engine.fill_motion(
+        motion, known, method, curves if lean_on_curves else None, _counter(progress, motion, known, method)
+    )
+    bone_quaternions, bone_locations = _bone_poses(take, known)
+    pose_quaternions, root_locations = retarget.model_to_rig(
+        take.mapping, filled.root_positions, filled.local_quaternions, bone_quaternions, bone_locations
+    )
+    values: list[np.ndarray | None] = [None] * len(take.rotations)
+    euler_joints: dict[str, list[int]] = {}
+    for joint, rotation in enumerate(take.rotations):
+        if rotation is None:
+            continue
+        if rotation.mode in retarget.BLENDER_EULER_MODES:
+            euler_joints.setdefault(rotation.mode, []).append(joint)
+            continue
+        quaternions = rotations.remove_quaternion_sign_flips(pose_quaternions[:, joint], keep=take.keyed[:, joint])
+        values[joint] = (
+            quaternions if rotation.mode == QUATERNION else retarget.quaternion_to_blender_axis_angle(quaternions)
+        )
+    for mode, joints in euler_joints.items():
+        # each Euler key must be compatible with the key before it, keyed or new, to keep the curves smooth
+        keyed_values = np.stack([take.rotations[joint].values for joint in joints], axis=1)
+        euler = retarget.quaternion_to_blender_euler(
+            pose_quaternions[:, joints], mode, keyed_values, take.keyed[:, joints]
+        )
+        for column, joint in enumerate(joints):
+            values[joint] = euler[:, column]
+    return RigFill(values, root_locations, filled)
+
+
+def _bone_poses(take: RigTake, known: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The rig's bone rotations (T, N, 4) and locations (T, N, 3): the mapped bones' on their ``known``
+    frames (every frame with None), the chains' on every frame, the identity elsewhere."""
+    mapping = take.mapping
+    num_frames = len(take.keyed)
+    quaternions = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (num_frames, len(mapping.rig.names), 1))
+    locations = np.zeros((num_frames, len(mapping.rig.names), 3))
+    everywhere = np.ones(num_frames, dtype=bool)
+    for joint, rotation in enumerate(take.rotations):
+        if rotation is not None:
+            rows = everywhere if known is None else known[:, joint]
+            quaternions[rows, mapping.joint_bones[joint]] = rotation.quaternions()[rows]
+    rows = everywhere if known is None else known[:, 0]
+    locations[rows, mapping.joint_bones[0]] = take.root_locations[rows]
+    for bone, (rotation, location) in take.chain_poses.items():
+        quaternions[:, bone] = rotation.quaternions()
+        locations[:, bone] = location
+    return quaternions, locations
+
+
+def _counter(progress, motion: Motion, known: np.ndarray, method):
+    """The engine's per-batch window counts as a share of all the windows it will fill, for ``progress``."""
+    windows = engine.windows_to_fill(motion, known, method) if progress is not None else 0
+    if not windows:
+        return None
+    done = 0
+
+    def count(filled_windows: int) -> None:
+        nonlocal done
+        done += filled_windows
+        progress(done / windows)
+
+    return count

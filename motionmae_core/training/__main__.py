@@ -1,0 +1,5 @@
+"""``python -m motionmae_core.training`` (and ``torchrun -m motionmae_core.training``): the training commands."""
+
+from .stages import main
+
+main()

@@ -1,0 +1,84 @@
+"""The add-on's one call into the core (motionmae_core.motion.rig_fill), on a rig built as arrays: Blender
+values in each bone's rotation mode in, the filled values in the same modes out."""
+
+import numpy as np
+from test_engine import EchoModel
+
+from motionmae_core.motion import engine, retarget, rig_fill, rotations
+
+FRAMES = 31
+MODES = ("QUATERNION", "XYZ", "AXIS_ANGLE")  # a bone in each kind of Blender rotation mode
+
+
+def make_take() -> rig_fill.RigTake:
+    heads = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.5], [0.0, 0.0, 2.0]])
+    rest = np.tile(np.eye(4), (3, 1, 1))
+    rest[:, :3, 3] = heads
+    rig = retarget.Rig(("Hips", "Spine", "Head"), [-1, 0, 1], rest, heads + [0.0, 0.0, 0.5])
+    skeleton = retarget.skeleton_from_rest_heads(rig.names, [-1, 0, 1], heads)
+    mapping = retarget.Retarget(rig, skeleton, [0, 1, 2], np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)))
+    time = np.linspace(0.0, 2.0, FRAMES)[:, None]
+    turning = rotations.axis_angle_to_quaternion(
+        np.stack([0.9 * np.sin(3 * time[:, 0]), 0.5 * time[:, 0], 0 * time[:, 0]], -1)
+    )
+    values = [
+        turning,
+        np.stack([0.4 * np.sin(2 * time[:, 0]), 0.2 * time[:, 0], 3.0 * time[:, 0]], -1),  # z past half a turn
+        np.concatenate([0.5 + time, np.tile([[0.0, 1.0, 0.0]], (FRAMES, 1))], axis=1),
+    ]
+    keyed = np.zeros((FRAMES, 3), dtype=bool)
+    keyed[::6] = keyed[-1] = True
+    return rig_fill.RigTake(
+        mapping,
+        keyed,
+        np.ones(3, dtype=bool),
+        [rig_fill.BoneRotation(mode, value) for mode, value in zip(MODES, values, strict=True)],
+        np.stack([time[:, 0], 0 * time[:, 0], 0 * time[:, 0]], -1),
+    )
+
+
+def test_the_fill_is_the_engines_on_the_takes_motion():
+    take = make_take()
+    filled = rig_fill.fill_rig(take, "interpolation")
+    motion, curves = rig_fill.model_motion(take)
+    expected = engine.fill_motion(motion, take.known, "interpolation", curves)
+    np.testing.assert_array_equal(filled.motion.local_quaternions, expected.local_quaternions)
+    np.testing.assert_array_equal(filled.motion.root_positions, expected.root_positions)
+
+
+def test_the_values_come_back_in_each_bones_mode_as_the_filled_motion():
+    take = make_take()
+    filled = rig_fill.fill_rig(take, "interpolation")
+    bone_quaternions = np.stack(
+        [
+            rig_fill.BoneRotation(mode, values).quaternions()
+            for mode, values in zip(MODES, filled.rotations, strict=True)
+        ],
+        axis=1,
+    )
+    bone_locations = np.zeros((FRAMES, 3, 3))
+    bone_locations[:, 0] = filled.root_locations
+    root_positions, local_quaternions = retarget.rig_to_model(take.mapping, bone_quaternions, bone_locations)
+    dot = np.abs((rotations.normalize_quaternion(local_quaternions) * filled.motion.local_quaternions).sum(-1))
+    np.testing.assert_allclose(dot, 1.0, atol=1e-9)  # the same rotations, in the bones' own values
+    np.testing.assert_allclose(root_positions, filled.motion.root_positions, atol=1e-9)
+
+
+def test_the_curves_through_the_new_keys_stay_continuous():
+    take = make_take()
+    filled = rig_fill.fill_rig(take, "interpolation")
+    quaternions, euler = filled.rotations[0], filled.rotations[1]
+    assert np.all((quaternions[1:] * quaternions[:-1]).sum(-1) > 0)  # no sign flip between frames
+    assert np.abs(np.diff(euler, axis=0)).max() < 0.5  # no whole-turn jump, though the angle passes pi
+    keyed = take.keyed[:, 1]
+    np.testing.assert_array_equal(euler[keyed], take.rotations[1].values[keyed])  # the keys' own values
+
+
+def test_progress_counts_up_to_all_of_the_models_windows():
+    take = make_take()
+    told = []
+    rig_fill.fill_rig(take, EchoModel(take.mapping.skeleton), progress=told.append)
+    assert told == sorted(told) and told[-1] == 1.0
+    told.clear()
+    rig_fill.fill_rig(take, "interpolation", progress=told.append)
+    assert told == []  # a baseline runs no windows
