@@ -11,8 +11,8 @@ import pytest
 from test_training import CLIPS
 
 from motionmae_core.model.checkpoint import load_checkpoint, load_model
-from motionmae_core.training import stages as training
-from motionmae_core.training.stages import TrainingConfig
+from motionmae_core.training import stages
+from motionmae_core.training.loop import TrainingConfig
 
 
 @pytest.mark.real_data
@@ -24,7 +24,7 @@ def test_two_processes_pretrain_with_the_phase_loss(bandai_dir, tmp_path, monkey
         (clips / name).symlink_to(bandai_dir / name)
     monkeypatch.setenv("MOTIONMAE_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "run"
-    training.train_phase_module(clips, out, size="tiny", settings=TrainingConfig(steps=5, window_offset=20))
+    stages.train_phase_module(clips, out, size="tiny", settings=TrainingConfig(steps=5, window_offset=20))
     environment = {**os.environ, "OMP_NUM_THREADS": "1"}
 
     command = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2"]

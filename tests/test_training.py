@@ -13,8 +13,9 @@ from click.testing import CliRunner
 from motionmae_core.evaluation import benchmark, prediction
 from motionmae_core.model import masking
 from motionmae_core.model.checkpoint import load_checkpoint, load_model
-from motionmae_core.training import stages as training
-from motionmae_core.training.stages import TrainingConfig, learning_rate, step_generator
+from motionmae_core.training import commands, loop, stages
+from motionmae_core.training.data import load_training_data
+from motionmae_core.training.loop import TrainingConfig, learning_rate, step_generator
 
 # 25 clips: 20 in the train split (one of them held out for validation), 5 in the test split
 CLIPS = [f"dataset-2_walk_active_{number:03d}.bvh" for number in range(1, 26)]
@@ -40,9 +41,9 @@ def test_learning_rate_warms_up_then_decays_linearly_to_zero():
 
 def test_progress_is_steps_or_minutes_whichever_runs_out_first():
     settings = TrainingConfig(steps=1000, minutes=2.0)
-    assert training._progress(settings, 100, 6.0) == pytest.approx(0.1)
-    assert training._progress(settings, 100, 60.0) == pytest.approx(0.5)
-    assert training._progress(TrainingConfig(steps=1000), 100, 1e6) == pytest.approx(0.1)
+    assert loop._progress(settings, 100, 6.0) == pytest.approx(0.1)
+    assert loop._progress(settings, 100, 60.0) == pytest.approx(0.5)
+    assert loop._progress(TrainingConfig(steps=1000), 100, 1e6) == pytest.approx(0.1)
 
 
 def test_step_generators_repeat_per_step_and_differ_per_rank():
@@ -53,7 +54,7 @@ def test_step_generators_repeat_per_step_and_differ_per_rank():
 
 @pytest.mark.real_data
 def test_validation_windows_come_from_held_out_files(clips_dir):
-    data = training.load_training_data(clips_dir, 65, 10, progress=False)
+    data = load_training_data(clips_dir, 65, 10, progress=False)
     assert data.skeleton.num_joints == 21
     assert data.description["train_windows"] == len(data.train) > 5 * len(data.validation) > 0
     assert data.train.local_quaternions.dtype == torch.float32
@@ -69,14 +70,14 @@ def test_validation_windows_come_from_held_out_files(clips_dir):
 def test_three_stages_write_checkpoints_logs_and_resume(clips_dir, tmp_path):
     out = tmp_path / "run"
     fast = {"checkpoint_every": 4, "validate_every": 3, "warmup_steps": 2}
-    record = training.train_phase_module(
+    record = stages.train_phase_module(
         clips_dir, out, size="tiny", settings=TrainingConfig(steps=30, batch_size=32, window_offset=20, **fast)
     )
     assert record["step"] == 30 and record["validation_reconstruction"] > 0
     pae = load_checkpoint(out / "pae.pt")
     assert pae["model"] is None and pae["phase"] is not None and pae["training"]["stage"] == "pae"
 
-    record = training.pretrain(
+    record = stages.pretrain(
         clips_dir, out, out / "pae.pt", size="tiny", settings=TrainingConfig(steps=6, batch_size=4, **fast)
     )
     assert record["step"] == 6
@@ -86,7 +87,7 @@ def test_three_stages_write_checkpoints_logs_and_resume(clips_dir, tmp_path):
     assert pretrained["config"]["decoder"] == "K+P" and pretrained["phase"] is not None
 
     settings = TrainingConfig(steps=4, batch_size=4, **fast)
-    training.finetune(clips_dir, out, out / "pretrain.pt", settings=settings)
+    stages.finetune(clips_dir, out, out / "pretrain.pt", settings=settings)
     finetuned = load_checkpoint(out / "finetune.pt")
     assert finetuned["training"]["stage"] == "finetune" and finetuned["training"]["step"] == 4
     assert finetuned["training"]["init_checkpoint"] == str(out / "pretrain.pt")
@@ -97,13 +98,13 @@ def test_three_stages_write_checkpoints_logs_and_resume(clips_dir, tmp_path):
     assert [entry["step"] for entry in log if "l2p_15" in entry] == [3, 6]
 
     with pytest.raises(FileExistsError, match="pass --resume"):
-        training.finetune(clips_dir, out, out / "pretrain.pt", settings=settings)
+        stages.finetune(clips_dir, out, out / "pretrain.pt", settings=settings)
     longer = TrainingConfig(steps=6, batch_size=4)
-    record = training.finetune(clips_dir, out, out / "pretrain.pt", settings=longer, resume=True)
+    record = stages.finetune(clips_dir, out, out / "pretrain.pt", settings=longer, resume=True)
     assert record["step"] == 6 and load_checkpoint(out / "finetune.pt")["training"]["step"] == 6
 
     model = load_model(out / "finetune.pt")
-    data = training.load_training_data(clips_dir, 65, 10, progress=False)
+    data = load_training_data(clips_dir, 65, 10, progress=False)
     root, quaternions = data.validation.root_positions[:2], data.validation.local_quaternions[:2]
     known = masking.inbetweening_mask(2, 65, 21, (15, 15))
     filled_root, filled = model.complete(root, quaternions, known)
@@ -117,16 +118,16 @@ def test_commands_train_a_baseline_decoder_and_refuse_to_overwrite(clips_dir, tm
     runner = CliRunner()
     common = ["pretrain", "--data", str(clips_dir), "--size", "tiny", "--steps", "3", "--batch-size", "2"]
     arguments = [*common, "--out", str(tmp_path / "baseline"), "--decoder", "B", "--threads", "2"]
-    result = runner.invoke(training.main, arguments)
+    result = runner.invoke(commands.main, arguments)
     assert result.exit_code == 0, result.output
     assert json.loads(result.output.strip().splitlines()[-1])["step"] == 3
     checkpoint = load_checkpoint(tmp_path / "baseline" / "pretrain.pt")
     assert checkpoint["config"]["decoder"] == "B" and checkpoint["phase"] is None
 
-    again = runner.invoke(training.main, arguments)
+    again = runner.invoke(commands.main, arguments)
     assert again.exit_code != 0 and "pass --resume" in again.output
 
-    needs_phase = runner.invoke(training.main, [*common, "--out", str(tmp_path / "phase")])
+    needs_phase = runner.invoke(commands.main, [*common, "--out", str(tmp_path / "phase")])
     assert needs_phase.exit_code != 0 and "needs the phase module" in needs_phase.output
 
 
@@ -135,7 +136,7 @@ def test_add_training_commands_adds_the_train_group():
     def cli():
         pass
 
-    training.add_training_commands(cli)
+    commands.add_training_commands(cli)
     result = CliRunner().invoke(cli, ["train", "--help"])
     assert result.exit_code == 0
     assert all(stage in result.output for stage in ("pae", "pretrain", "finetune"))
@@ -145,25 +146,25 @@ def test_add_training_commands_adds_the_train_group():
 @pytest.mark.slow
 def test_a_resumed_run_ends_where_the_uninterrupted_run_does(clips_dir, tmp_path, monkeypatch):
     settings = TrainingConfig(steps=2, batch_size=2, validate_every=100)
-    training.pretrain(clips_dir, tmp_path / "pre", size="tiny", decoder="K", settings=settings)
+    stages.pretrain(clips_dir, tmp_path / "pre", size="tiny", decoder="K", settings=settings)
     init = tmp_path / "pre" / "pretrain.pt"
 
     saved_steps = {}
-    save = training.save_checkpoint
+    save = stages.save_checkpoint
 
     def save_and_keep(path, *arguments, **keywords):
         written = save(path, *arguments, **keywords)
         saved_steps[arguments[2]["step"]] = written.read_bytes()
         return written
 
-    monkeypatch.setattr(training, "save_checkpoint", save_and_keep)
+    monkeypatch.setattr(stages, "save_checkpoint", save_and_keep)
     settings = TrainingConfig(steps=6, batch_size=2, checkpoint_every=3, validate_every=100)
-    training.finetune(clips_dir, tmp_path / "whole", init, settings=settings)
+    stages.finetune(clips_dir, tmp_path / "whole", init, settings=settings)
     assert sorted(saved_steps) == [3, 6]
 
     (tmp_path / "resumed").mkdir()
     (tmp_path / "resumed" / "finetune.pt").write_bytes(saved_steps[3])
-    training.finetune(clips_dir, tmp_path / "resumed", init, settings=settings, resume=True)
+    stages.finetune(clips_dir, tmp_path / "resumed", init, settings=settings, resume=True)
     whole = load_checkpoint(tmp_path / "whole" / "finetune.pt")
     resumed = load_checkpoint(tmp_path / "resumed" / "finetune.pt")
     assert resumed["training"]["step"] == 6
@@ -179,10 +180,8 @@ def test_human36m_pretrain_then_prediction_finetune(h36m_dir, tmp_path):
     out = tmp_path / "h36m"
     fast = {"checkpoint_every": 100, "validate_every": 100, "warmup_steps": 1, "window_offset": 10}
     settings = TrainingConfig(steps=2, batch_size=4, **fast)
-    training.pretrain(h36m_dir, out, size="tiny", decoder="K", window=35, settings=settings, dataset="h36m")
-    record = training.finetune(
-        h36m_dir, out, out / "pretrain.pt", masks="prediction", settings=settings, dataset="h36m"
-    )
+    stages.pretrain(h36m_dir, out, size="tiny", decoder="K", window=35, settings=settings, dataset="h36m")
+    record = stages.finetune(h36m_dir, out, out / "pretrain.pt", masks="prediction", settings=settings, dataset="h36m")
     assert "l2p_15" in record and "l2p_30" not in record  # a 30-frame transition does not fit 35 frames
     assert record["l2p_prediction_vs_first_guess"] > 0
     finetuned = load_checkpoint(out / "finetune.pt")

@@ -17,7 +17,7 @@ from ..data.windows import DATASETS
 from ..evaluation import benchmark, prediction, speed
 from ..model import export
 from ..motion import rotations, stopping
-from ..training import stages as training
+from ..training.commands import add_training_commands
 from . import example, fill_job
 from .blender import blender_function
 
@@ -296,6 +296,6 @@ def load_checkpoint_or_exit(path: Path):
         raise click.ClickException(str(error)) from error
 
 
-training.add_training_commands(main)
+add_training_commands(main)
 export.add_export_command(main)
 speed.add_speed_command(main)

@@ -1,5 +1,5 @@
 """``python -m motionmae_core.training`` (and ``torchrun -m motionmae_core.training``): the training commands."""
 
-from .stages import main
+from .commands import main
 
 main()
