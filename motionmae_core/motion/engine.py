@@ -132,7 +132,7 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fall
     scale = frame_scale(model, motion.frame_time)
     roots, quaternions = motion.root_positions, motion.local_quaternions
     guess_roots, guess_quaternions = baselines.first_guess(roots, quaternions, known, scale)
-    root_step, turns = model_correction(model, roots, quaternions, known, scale, progress)
+    root_step, turns = _correction(model, guess_roots, guess_quaternions, known, scale, progress)
     corrected_roots = guess_roots + root_step
     corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
     evidence = held_out_evidence(model, motion, known, scale, progress)
@@ -167,8 +167,15 @@ def model_correction(
     A take at another frame rate than the model's is filled at the model's rate: each key moves to the
     nearest frame of that rate, and the model's changes there are carried back to the take's frames
     by interpolation, so the keys' own curve between keys keeps the take's timing."""
-    step, turn = _model_change(model, root_positions, local_quaternions, known, scale, progress)
-    return within_the_keys(step, turn, root_positions, local_quaternions, known, model.skeleton)
+    guess_roots, guess_quaternions = baselines.first_guess(root_positions, local_quaternions, known, scale)
+    return _correction(model, guess_roots, guess_quaternions, known, scale, progress)
+
+
+def _correction(model, guess_roots, guess_quaternions, known, scale, progress=None):
+    """:func:`model_correction` of a take whose unknown values are its first guess (which depends on the
+    known values alone), so that it is not made again."""
+    step, turn = _model_change(model, guess_roots, guess_quaternions, known, scale, progress)
+    return within_the_keys(step, turn, guess_roots, guess_quaternions, known, model.skeleton)
 
 
 # The model may move the root off the keys' path by at most what the root moves between the keys around a
@@ -202,11 +209,11 @@ def _body_size(skeleton: Skeleton) -> float:
 
 
 def _model_change(model, root_positions, local_quaternions, known, scale, progress=None):
+    """The model's step and turns from the first guess, which the take's unknown values hold."""
     num_frames = len(known)
     if scale == 1.0:
-        guess_roots, guess_quaternions = baselines.first_guess(root_positions, local_quaternions, known)
-        filled_roots, filled_quaternions = _fill_windows(model, guess_roots, guess_quaternions, known, progress)
-        return _difference(guess_roots, guess_quaternions, filled_roots, filled_quaternions, known)
+        filled_roots, filled_quaternions = _fill_windows(model, root_positions, local_quaternions, known, progress)
+        return _difference(root_positions, local_quaternions, filled_roots, filled_quaternions, known)
 
     _check_gaps_fit(known, model.window_length, scale, model.skeleton.names)
     source = _keys_at_model_rate(known, scale)
@@ -397,7 +404,7 @@ def _held_out_refill(model, motion: Motion, known, frames: slice, scale: float, 
     thinned = known & ~held_out[:, None]
     roots, quaternions = motion.root_positions[frames], motion.local_quaternions[frames]
     guess_roots, guess_quaternions = baselines.first_guess(roots, quaternions, thinned, scale)
-    step, turns = model_correction(model, roots, quaternions, thinned, scale, progress)
+    step, turns = _correction(model, guess_roots, guess_quaternions, thinned, scale, progress)
     model_quaternions = rotations.quaternion_multiply(guess_quaternions[held_out], turns[held_out])
     guess_pose = _pose(motion.skeleton, guess_quaternions[held_out])
     pose_error = _pose(motion.skeleton, quaternions[held_out]) - guess_pose
