@@ -15,7 +15,7 @@ from motionmae_core.model.checkpoint import (
     CheckpointError,
     load_checkpoint,
     load_model,
-    load_phase_model,
+    phase_model_from_checkpoint,
     save_checkpoint,
 )
 
@@ -52,7 +52,7 @@ def test_round_trip_gives_identical_outputs(saved):
     actual = loaded.complete(root, quaternions, known)
     assert torch.equal(expected[0], actual[0]) and torch.equal(expected[1], actual[1])
 
-    loaded_phase = load_phase_model(path)
+    loaded_phase = phase_model_from_checkpoint(load_checkpoint(path), path)
     windows = torch.randn(3, 63, phase_model.config.window)
     assert torch.equal(loaded_phase.reconstruction_loss(windows), phase_model.reconstruction_loss(windows))
 
@@ -74,7 +74,7 @@ def test_checkpoint_holds_only_plain_data_with_metadata(saved):
 def test_a_phase_only_checkpoint_has_no_model(tmp_path):
     model, phase_model = make_model("K+P")
     path = save_checkpoint(tmp_path / "pae.pt", model.config, model.skeleton, {"stage": "pae"}, phase_model=phase_model)
-    assert load_phase_model(path).config == phase_model.config
+    assert phase_model_from_checkpoint(load_checkpoint(path), path).config == phase_model.config
     with pytest.raises(CheckpointError, match="pae.pt: holds no model weights"):
         load_model(path)
 

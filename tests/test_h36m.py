@@ -1,7 +1,6 @@
 """Human3.6M exponential-map files: skeleton facts, loading, 25 Hz down-sampling, missing files, FK."""
 
 import json
-import logging
 from pathlib import Path
 
 import numpy as np
@@ -112,31 +111,10 @@ def test_root_columns_are_per_frame_deltas(walking):
     assert np.std(motion.root_positions @ up) < 50.0
 
 
-@pytest.mark.real_data
-def test_downsample_to_25_hz(walking):
-    downsampled = h36m.downsample(walking)
-    assert downsampled.shape == ((len(walking) + 1) // 2, 99)
-    np.testing.assert_array_equal(downsampled[:, 6:], walking[::2, 6:])
-    full_rate = h36m.h36m_sequence_to_motion(walking).global_positions()
-    half_rate = h36m.h36m_sequence_to_motion(downsampled, frame_time=0.04)
-    assert half_rate.frame_time == 0.04
-    np.testing.assert_allclose(half_rate.global_positions(), full_rate[::2], atol=1e-6)
-
-
 def write_sequence(path: Path, num_frames: int, values_per_frame: int = 99):
     path.parent.mkdir(parents=True, exist_ok=True)
     rows = np.random.default_rng(0).normal(scale=0.1, size=(num_frames, values_per_frame))
     np.savetxt(path, rows, delimiter=",", fmt="%.7f")
-
-
-def test_missing_files_are_reported_not_raised(tmp_path, caplog):
-    write_sequence(tmp_path / "S1" / "walking_1.txt", 6)
-    with caplog.at_level(logging.WARNING, logger="motionmae_core.data.h36m"):
-        sequences, missing = h36m.load_h36m_subjects(tmp_path, [1, "S9"], actions=["walking"])
-    assert list(sequences) == [("S1", "walking", 1)] and sequences["S1", "walking", 1].shape == (6, 99)
-    assert missing == [tmp_path / "S1" / "walking_2.txt", tmp_path / "S9" / "walking_1.txt",
-                       tmp_path / "S9" / "walking_2.txt"]  # fmt: skip
-    assert "3 Human3.6M files missing" in caplog.text
 
 
 def test_broken_file_names_the_file(tmp_path):
@@ -144,13 +122,3 @@ def test_broken_file_names_the_file(tmp_path):
     write_sequence(path, 3, values_per_frame=98)
     with pytest.raises(ValueError, match=f"{path}: expected 99 values per line, found 98"):
         h36m.read_h36m_sequence(path)
-    with pytest.raises(ValueError, match="unknown Human3.6M actions"):
-        h36m.load_h36m_subjects(tmp_path, [1], actions=["dancing"])
-
-
-@pytest.mark.real_data
-def test_missing_files_of_the_shared_copy(h36m_dir):
-    # ../shared/data/README.md: S5 lacks discussion and waiting entirely, and directions_1
-    sequences, missing = h36m.load_h36m_subjects(h36m_dir, [5], actions=["discussion", "directions"])
-    assert sorted(sequences) == [("S5", "directions", 2)]
-    assert sorted(path.name for path in missing) == ["directions_1.txt", "discussion_1.txt", "discussion_2.txt"]

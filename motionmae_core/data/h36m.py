@@ -25,16 +25,12 @@ published code only swaps the y and z columns for plotting, which is left out.
 
 from __future__ import annotations
 
-import logging
-from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
 from ..motion import rotations
 from ..motion.skeleton import Motion, Skeleton
-
-logger = logging.getLogger(__name__)
 
 FRAME_RATE_HZ = 50
 VALUES_PER_FRAME = 99
@@ -120,7 +116,7 @@ def h36m_sequence_to_motion(sequence: np.ndarray, frame_time: float = 1.0 / FRAM
 
     Its global positions are those of the published forward kinematics
     (``revert_coordinate_space`` then ``fkl``), without the plotting y/z swap.
-    ``frame_time`` is 0.04 for a sequence passed through :func:`downsample`.
+    ``frame_time`` is 0.04 for a sequence at 25 Hz (every other frame).
     """
     skeleton = h36m_skeleton()
     local_quaternions = rotations.axis_angle_to_quaternion(-sequence[:, 3:].reshape(-1, skeleton.num_joints, 3))
@@ -128,56 +124,3 @@ def h36m_sequence_to_motion(sequence: np.ndarray, frame_time: float = 1.0 / FRAM
     local_quaternions[:, 0] = root_quaternions
     local_quaternions = rotations.remove_quaternion_sign_flips(rotations.standardize_quaternion(local_quaternions))
     return Motion(skeleton, skeleton.offsets[0] + root_positions, local_quaternions, frame_time, name)
-
-
-def downsample(sequence: np.ndarray, factor: int = 2) -> np.ndarray:
-    """Keeps every ``factor``-th frame of a (T, 99) sequence: 50 Hz -> 25 Hz with the default.
-
-    Joint columns are those of ``sequence[::factor]`` (what Mao et al. feed
-    their models); the root's delta columns are recomputed between the kept
-    frames, since deltas cannot simply be dropped.
-    """
-    quaternions, positions = integrate_root(sequence)
-    kept = slice(None, None, factor)
-    kept_quaternions, kept_positions = quaternions[kept], positions[kept]
-    previous_quaternions = np.concatenate([[_IDENTITY_QUATERNION], kept_quaternions[:-1]])
-    previous_positions = np.concatenate([np.zeros((1, 3)), kept_positions[:-1]])
-    to_previous_root = rotations.quaternion_invert(previous_quaternions)
-    result = sequence[kept].copy()
-    result[:, :3] = rotations.quaternion_apply(to_previous_root, kept_positions - previous_positions)
-    rotation_deltas = rotations.quaternion_multiply(to_previous_root, kept_quaternions)
-    result[:, 3:6] = -rotations.quaternion_to_axis_angle(rotation_deltas)
-    return result
-
-
-def _subject_folder(subject: int | str) -> str:
-    text = str(subject).upper()
-    return text if text.startswith("S") else f"S{text}"
-
-
-def load_h36m_subjects(
-    root_dir: str | Path, subjects: Iterable[int | str], actions: Iterable[str] | None = None
-) -> tuple[dict[tuple[str, str, int], np.ndarray], list[Path]]:
-    """Reads ``root_dir/S<k>/<action>_<subaction>.txt`` for the given subjects (5 or "S5") and actions.
-
-    Returns ``(sequences, missing)``: the (T, 99) 50 Hz sequences by
-    ``("S5", action, subaction)``, and the paths that do not exist. Missing
-    files are missing data, logged as a warning, never an error.
-    """
-    actions = ACTIONS if actions is None else tuple(actions)
-    unknown = sorted(set(actions) - set(ACTIONS))
-    if unknown:
-        raise ValueError(f"unknown Human3.6M actions {unknown}; the actions are {list(ACTIONS)}")
-    sequences, missing = {}, []
-    for subject in subjects:
-        folder = _subject_folder(subject)
-        for action in actions:
-            for subaction in SUBACTIONS:
-                path = Path(root_dir) / folder / f"{action}_{subaction}.txt"
-                if path.is_file():
-                    sequences[folder, action, subaction] = read_h36m_sequence(path)
-                else:
-                    missing.append(path)
-    if missing:
-        logger.warning("%d Human3.6M files missing under %s: %s", len(missing), root_dir, [str(p) for p in missing])
-    return sequences, missing

@@ -164,8 +164,3 @@ def phase_model_from_checkpoint(checkpoint: dict, path) -> PeriodicAutoencoder:
 def load_model(path: str | os.PathLike) -> MotionMAE:
     """The trained network of a checkpoint, in eval mode on the CPU."""
     return model_from_checkpoint(load_checkpoint(path), path).eval()
-
-
-def load_phase_model(path: str | os.PathLike) -> PeriodicAutoencoder:
-    """The frozen phase module of a checkpoint, in eval mode on the CPU."""
-    return phase_model_from_checkpoint(load_checkpoint(path), path).eval().requires_grad_(False)
