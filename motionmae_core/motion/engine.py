@@ -406,9 +406,11 @@ def _held_out_refill(model, motion: Motion, known, frames: slice, scale: float, 
     guess_roots, guess_quaternions = baselines.first_guess(roots, quaternions, thinned, scale)
     step, turns = _correction(model, guess_roots, guess_quaternions, thinned, scale, progress)
     model_quaternions = rotations.quaternion_multiply(guess_quaternions[held_out], turns[held_out])
-    guess_pose = _pose(motion.skeleton, guess_quaternions[held_out])
-    pose_error = _pose(motion.skeleton, quaternions[held_out]) - guess_pose
-    pose_correction = _pose(motion.skeleton, model_quaternions) - guess_pose
+    poses = _pose(
+        motion.skeleton, np.concatenate([guess_quaternions[held_out], quaternions[held_out], model_quaternions])
+    )
+    guess_pose, true_pose, model_pose = np.split(poses, 3)
+    pose_error, pose_correction = true_pose - guess_pose, model_pose - guess_pose
     root_error = roots[held_out] - guess_roots[held_out]
     return root_error, step[held_out], pose_error, pose_correction, distance[held_out]
 
