@@ -173,7 +173,7 @@ def quaternion_to_blender_axis_angle(quaternions: np.ndarray) -> np.ndarray:
 # Bandai-Namco-2's joints in a natural pose: per joint the mean local rotation over every frame of the
 # dataset's 24 dataset-2_walk_normal_*.bvh clips (the root's with its facing turned onto +X), to 4 decimals.
 # It carries the dataset's twist conventions (which way each joint's axes face about its bone), which the
-# skeleton's offsets alone cannot tell: tests/test_rigs.py recomputes it from the data.
+# skeleton's offsets alone cannot tell: tests/motion/test_rigs.py recomputes it from the data.
 BANDAI_NAMCO_2_NATURAL_POSE = {
     "Hips": (0.0308, -0.6961, -0.7167, -0.0300),
     "Spine": (0.7062, 0.7059, -0.0342, 0.0439),

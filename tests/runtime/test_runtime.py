@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
-from test_model import make_skeleton
 from torch import nn
 
 import build_addon
@@ -27,6 +26,7 @@ from motionmae_core.model.config import ATTENTION_KINDS, DECODERS, MODEL_SIZES, 
 from motionmae_core.model.motionmae import FEATURES_PER_TOKEN, FeatureStatistics
 from motionmae_core.motion import bvh, engine
 from motionmae_core.runtime import layers, weights
+from tests.model.test_model import make_skeleton
 
 # test-split clips (numbers divisible by 5) of several kinds of motion: 6 + 2 + 4 + 1 windows of 65 frames
 BANDAI_TEST_CLIPS = (

@@ -2,9 +2,9 @@
 values in each bone's rotation mode in, the filled values in the same modes out."""
 
 import numpy as np
-from test_engine import EchoModel
 
 from motionmae_core.motion import engine, retarget, rig_fill, rotations
+from tests.motion.test_engine import EchoModel
 
 FRAMES = 31
 MODES = ("QUATERNION", "XYZ", "AXIS_ANGLE")  # a bone in each kind of Blender rotation mode

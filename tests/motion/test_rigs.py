@@ -30,7 +30,7 @@ from motionmae_core.motion import baselines, bone_names, bvh, engine, framing, r
 from motionmae_core.motion import rotations as R
 from motionmae_core.motion.skeleton import Motion, Skeleton, forward_kinematics
 
-WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "motionmae_core" / "weights"
+WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "motionmae_core" / "weights"
 METHODS = ["interpolation", *sorted(path.name for path in WEIGHTS_DIR.glob("*.npz"))]
 NUM_FRAMES = 121  # clip frames 0..120 on Blender frames 1..121
 C = retarget.ARMATURE_FROM_MODEL

@@ -8,11 +8,11 @@ import subprocess
 import sys
 
 import pytest
-from test_training import CLIPS
 
 from motionmae_core.model.checkpoint import load_checkpoint, load_model
 from motionmae_core.training import stages
 from motionmae_core.training.loop import TrainingConfig
+from tests.training.test_training import CLIPS
 
 
 @pytest.mark.real_data

@@ -8,7 +8,8 @@ test clip with the shipped model.
 
 import numpy as np
 import pytest
-from test_addon_fill import (
+
+from tests.addon.test_addon_fill import (
     CLIP,
     EVERY_TENTH,
     assert_original_keys_kept,

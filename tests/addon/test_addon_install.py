@@ -13,7 +13,7 @@ import pytest
 
 import build_addon
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 INSTALL = """
 import json, sys

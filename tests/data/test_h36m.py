@@ -8,7 +8,7 @@ import pytest
 
 from motionmae_core.data import h36m
 
-SKELETON_JSON = Path(__file__).resolve().parents[2] / "shared" / "data" / "h3.6m" / "skeleton.json"
+SKELETON_JSON = Path(__file__).resolve().parents[3] / "shared" / "data" / "h3.6m" / "skeleton.json"
 
 
 def test_skeleton_matches_skeleton_json():

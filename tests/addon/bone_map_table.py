@@ -1,11 +1,11 @@
 """Prints how Detect Bone Map does on every rig it is tested on (issue 21), as a Markdown table
 "rig | joints mapped / 21 | wrong or missing joints":
 
-    /work/main/.venv/bin/python tests/bone_map_table.py [RIGS_DEV_DIR]
+    .venv/bin/python tests/addon/bone_map_table.py [RIGS_DEV_DIR]
 
 the rigs of rigs-dev (default ``/tmp/motionmae-data/rigs-dev``; left out when absent) imported with
 Blender's own importers, Rigify's metarig, the rig it generates and a deform-only copy of that one, and
-the name sets of ``tests/test_bone_names.py``. The expected bones are those of the tests
+the name sets of ``tests/motion/test_bone_names.py``. The expected bones are those of the tests
 (:data:`test_bone_map_blender.RIGS_DEV`, :data:`test_bone_names.CONVENTIONS`).
 """
 
@@ -16,16 +16,16 @@ import sys
 import tempfile
 from pathlib import Path
 
-TESTS = Path(__file__).resolve().parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _rows_in_blender(rigs_dev: Path) -> list[tuple[str, str, str]]:
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="motionmae-blender-"))
     import bpy
-    import test_bone_map_blender as blender_tests
-    from test_bone_names import mapping_table_row
 
     from blender_addon import bone_map
+    from tests.addon import test_bone_map_blender as blender_tests
+    from tests.motion.test_bone_names import mapping_table_row
 
     def row(name, armature, want):
         rig = bone_map.armature_rig(armature)
@@ -46,8 +46,8 @@ def _rows_in_blender(rigs_dev: Path) -> list[tuple[str, str, str]]:
 
 
 def main(rigs_dev: Path) -> None:
-    sys.path[:0] = [str(TESTS), str(TESTS.parent)]
-    from test_bone_names import CONVENTIONS, mapping_table_row
+    sys.path[:0] = [str(REPO)]  # the tests package and the project
+    from tests.motion.test_bone_names import CONVENTIONS, mapping_table_row
 
     rows = _rows_in_blender(rigs_dev)
     rows += [mapping_table_row(f"{name} (names)", *rig, want) for name, (rig, want) in CONVENTIONS.items()]

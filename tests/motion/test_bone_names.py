@@ -5,7 +5,7 @@ Each rig is an indented outline of its bones; a line with ``{s}`` (``L``/``R``),
 ``{side}`` (``Left``/``Right``) or ``{lside}`` (``left``/``right``) stands, with the lines below it, for
 both sides. :data:`CONVENTIONS` holds each rig with the bones expected for the joints (``-``: none);
 :func:`mapping_table_row` compares the detected map with it, for these tests and for the table that
-``tests/bone_map_table.py`` prints.
+``tests/addon/bone_map_table.py`` prints.
 """
 
 from __future__ import annotations

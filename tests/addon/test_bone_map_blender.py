@@ -3,17 +3,17 @@ imported with Blender's own importers; skipped when the data is absent), Rigify'
 Rigify generates from it and a deform-only copy of that one (its legs in bone trees of their own).
 
 :data:`RIGS_DEV` holds the bone expected for each of the shipped model's 21 joints on each file (``-``:
-the rig has no bone that can stand for the joint); ``tests/bone_map_table.py`` prints them as a table.
+the rig has no bone that can stand for the joint); ``tests/addon/bone_map_table.py`` prints them as a table.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_bone_names import expected
 
 from motionmae_core.motion import bone_names
 from motionmae_core.motion.skeleton import Skeleton
+from tests.motion.test_bone_names import expected
 
 JOINTS = bone_names.BANDAI_NAMCO_2_JOINTS
 MIXAMO_LIMBS = (

@@ -7,7 +7,6 @@ import pickle
 import numpy as np
 import pytest
 import torch
-from test_model import FRAMES, make_model, smooth_motion
 
 from motionmae_core.model import masking
 from motionmae_core.model.checkpoint import (
@@ -18,6 +17,7 @@ from motionmae_core.model.checkpoint import (
     phase_model_from_checkpoint,
     save_checkpoint,
 )
+from tests.model.test_model import FRAMES, make_model, smooth_motion
 
 
 @pytest.fixture
