@@ -12,9 +12,9 @@ import click
 import numpy as np
 
 from .. import runtime
-from ..data import windows
+from ..data import h36m_windows, windows
 from ..data.windows import DATASETS
-from ..evaluation import benchmark, prediction, speed
+from ..evaluation import benchmark, bn2_prediction, prediction, speed
 from ..model import export
 from ..motion import rotations, stopping
 from ..training.commands import add_training_commands
@@ -61,8 +61,8 @@ def bench(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | None,
         methods.update(_blender_methods())
     try:
         if protocol == "prediction":
-            result = prediction.run_bn2_prediction(data_dir, methods, dataset)
-            table = prediction.format_bn2_prediction_table(result)
+            result = bn2_prediction.run_bn2_prediction(data_dir, methods, dataset)
+            table = bn2_prediction.format_bn2_prediction_table(result)
         else:
             result = benchmark.run_benchmark(data_dir, protocol, methods, dataset)
             table = benchmark.format_table(result)
@@ -97,15 +97,17 @@ def bench(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | None,
 )
 @click.option(
     "--subject",
-    default=prediction.TEST_SUBJECT,
+    default=h36m_windows.TEST_SUBJECT,
     show_default=True,
-    type=click.Choice([prediction.TEST_SUBJECT, *prediction.VALIDATION_SUBJECTS]),
+    type=click.Choice([h36m_windows.TEST_SUBJECT, *h36m_windows.VALIDATION_SUBJECTS]),
     help="Whose windows to score: the test subject, or the validation subject to choose between models.",
 )
 def bench_h36m(data_dir: Path, checkpoints: tuple[Path, ...], json_path: Path | None, subject: str):
     """Score zero velocity (and checkpoints) on H36M-PRED: docs/benchmark.md section 3."""
     _check_output_file(json_path, "--json")
-    methods = _checkpoint_methods(checkpoints, prediction.baseline_methods(), frame_time=1.0 / prediction.FRAME_RATE_HZ)
+    methods = _checkpoint_methods(
+        checkpoints, prediction.baseline_methods(), frame_time=1.0 / h36m_windows.FRAME_RATE_HZ
+    )
     try:
         result = prediction.run_h36m_benchmark(data_dir, methods, subject=subject)
     except (FileNotFoundError, ValueError) as error:

@@ -11,8 +11,7 @@ import numpy as np
 import torch
 import torch.distributed
 
-from ..data import windows
-from ..evaluation import prediction
+from ..data import h36m_windows, windows
 from ..model import rotations_torch
 from ..model.kinematics_torch import forward_kinematics
 from ..model.motionmae import FeatureStatistics
@@ -63,17 +62,17 @@ def load_training_data(
     of folders) with every 20th file of each held out for validation, or (``dataset="h36m"``)
     Human3.6M's train subjects with S11 for validation."""
     if dataset == H36M:
-        train = prediction.load_h36m_windows(
-            data_dir, prediction.TRAIN_SUBJECTS, window, offset, phases=prediction.TRAINING_PHASES
+        train = h36m_windows.load_h36m_windows(
+            data_dir, h36m_windows.TRAIN_SUBJECTS, window, offset, phases=h36m_windows.TRAINING_PHASES
         )
-        kept_apart = prediction.load_h36m_windows(data_dir, prediction.VALIDATION_SUBJECTS, window, offset)
-        validation_files = "subject " + ", ".join(prediction.VALIDATION_SUBJECTS)
+        kept_apart = h36m_windows.load_h36m_windows(data_dir, h36m_windows.VALIDATION_SUBJECTS, window, offset)
+        validation_files = "subject " + ", ".join(h36m_windows.VALIDATION_SUBJECTS)
         skeleton = train.skeleton
         root_positions = np.concatenate([train.root_positions, kept_apart.root_positions]).astype(np.float32)
         local_quaternions = np.concatenate([train.local_quaternions, kept_apart.local_quaternions]).astype(np.float32)
         held_out = np.arange(len(root_positions)) >= len(train)
         data_dirs, datasets = [data_dir], [H36M]
-        frame_rate = float(prediction.FRAME_RATE_HZ)
+        frame_rate = float(h36m_windows.FRAME_RATE_HZ)
     else:
         data_dirs = [data_dir] if isinstance(data_dir, str | os.PathLike) else list(data_dir)
         parts = [

@@ -7,8 +7,8 @@ import pytest
 from click.testing import CliRunner
 
 from motionmae_core.app.cli import main
-from motionmae_core.data import h36m, windows
-from motionmae_core.evaluation import prediction
+from motionmae_core.data import h36m, h36m_windows, windows
+from motionmae_core.evaluation import bn2_prediction, prediction
 from motionmae_core.motion import framing, rotations
 from motionmae_core.motion.skeleton import Skeleton, forward_kinematics_quaternion
 
@@ -26,7 +26,7 @@ def write_sequence(path, frames, seed=0):
     rng = np.random.default_rng(seed)
     sequence = np.zeros((frames, h36m.VALUES_PER_FRAME))
     time = np.arange(frames)[:, None] / 50.0
-    for joint in prediction.PREDICTION_JOINTS[1:]:
+    for joint in h36m_windows.PREDICTION_JOINTS[1:]:
         columns = slice(3 + 3 * joint, 6 + 3 * joint)
         sequence[:, columns] = 0.3 * np.sin(2 * np.pi * rng.uniform(0.3, 1.5, 3) * time + rng.uniform(0, 6, 3))
     sequence[:, :3] = rng.normal(scale=5.0, size=(frames, 3))  # root deltas: zeroed by the protocol
@@ -40,45 +40,45 @@ def random_quaternions(shape, seed=0):
 
 
 def test_prediction_skeleton_is_the_moving_subtree():
-    skeleton = prediction.prediction_skeleton()
+    skeleton = h36m_windows.prediction_skeleton()
     full = h36m.h36m_skeleton()
     assert skeleton.num_joints == 21 and skeleton.names[0] == "Hips"
     assert all(skeleton.parents[j] < j for j in range(1, skeleton.num_joints))
     local = random_quaternions((3, skeleton.num_joints))
     root = np.random.default_rng(1).normal(size=(3, 3))
     _, positions = forward_kinematics_quaternion(local, root, skeleton)
-    _, full_positions = forward_kinematics_quaternion(prediction.to_h36m_skeleton(local), root, full)
-    np.testing.assert_allclose(positions, full_positions[:, prediction.PREDICTION_JOINTS], atol=1e-9)
+    _, full_positions = forward_kinematics_quaternion(h36m_windows.to_h36m_skeleton(local), root, full)
+    np.testing.assert_allclose(positions, full_positions[:, h36m_windows.PREDICTION_JOINTS], atol=1e-9)
 
 
 def test_mao_window_starts_alternate_draws_as_find_indices_256():
-    starts = prediction.mao_window_starts({1: 1500, 2: 1300})
+    starts = h36m_windows.mao_window_starts({1: 1500, 2: 1300})
     rng = np.random.RandomState(1234567890)
     expected = np.array([[rng.randint(16, 1500 - 150), rng.randint(16, 1300 - 150)] for _ in range(128)]) + 40
     np.testing.assert_array_equal(starts[1], expected[:, 0])
     np.testing.assert_array_equal(starts[2], expected[:, 1])
-    again = prediction.mao_window_starts({1: 1500, 2: 1300})
+    again = h36m_windows.mao_window_starts({1: 1500, 2: 1300})
     assert all(np.array_equal(starts[sub], again[sub]) for sub in (1, 2))
 
 
 def test_mao_window_starts_give_all_windows_to_the_only_subsequence():
-    starts = prediction.mao_window_starts({2: 900})
+    starts = h36m_windows.mao_window_starts({2: 900})
     assert len(starts[2]) == 256
     assert starts[2].min() >= 16 + 40 and starts[2].max() + 35 <= 900
-    assert len(prediction.mao_window_starts({1: 160, 2: 900})[1]) == 0  # too short to draw from
-    assert len(prediction.mao_window_starts({1: 160, 2: 900})[2]) == 256
+    assert len(h36m_windows.mao_window_starts({1: 160, 2: 900})[1]) == 0  # too short to draw from
+    assert len(h36m_windows.mao_window_starts({1: 160, 2: 900})[2]) == 256
 
 
 def test_missing_files_are_reported_and_skipped(tmp_path, caplog):
     data_dir = tmp_path / "dataset"
     write_sequence(data_dir / "S5" / "walking_1.txt", 400)
-    sequences, missing = prediction.load_h36m_sequences(data_dir, ["S5"], cache_dir=tmp_path / "cache")
+    sequences, missing = h36m_windows.load_h36m_sequences(data_dir, ["S5"], cache_dir=tmp_path / "cache")
     assert list(sequences) == [("S5", "walking", 1)]
     assert sequences["S5", "walking", 1].shape == (200, 21, 4)
     assert len(missing) == 29 and data_dir / "S5" / "walking_2.txt" in missing
     assert "29 Human3.6M files missing" in caplog.text
 
-    test_set = prediction.load_h36m_test_set(data_dir, cache_dir=tmp_path / "cache")
+    test_set = h36m_windows.load_h36m_test_set(data_dir, cache_dir=tmp_path / "cache")
     assert test_set.actions == ["walking"] and len(test_set.windows["walking"]) == 256
     assert "eating" in test_set.uncovered_actions and len(test_set.missing) == 29
 
@@ -89,13 +89,13 @@ def test_a_moving_static_joint_is_an_error_naming_the_file(tmp_path):
     sequence[3, 3 + 3 * 5] = 0.1  # RightToeBase_Site
     np.savetxt(path, sequence, delimiter=",", fmt="%.7f")
     with pytest.raises(ValueError, match="walking_1.txt"):
-        prediction.load_h36m_sequences(tmp_path, ["S1"], cache_dir=tmp_path / "cache")
+        h36m_windows.load_h36m_sequences(tmp_path, ["S1"], cache_dir=tmp_path / "cache")
 
 
 def test_training_windows_are_25hz_rootless_and_already_canonical(tmp_path):
     sequence = write_sequence(tmp_path / "S1" / "eating_2.txt", 301)
     cache = tmp_path / "cache"
-    prepared = prediction.load_h36m_windows(tmp_path, ["S1"], window=35, offset=10, cache_dir=cache)
+    prepared = h36m_windows.load_h36m_windows(tmp_path, ["S1"], window=35, offset=10, cache_dir=cache)
     assert prepared.files == ("S1/eating_2",)
     np.testing.assert_array_equal(prepared.start_frame, windows.window_starts(151, 35, 10))
     assert prepared.local_quaternions.shape == (len(prepared.start_frame), 35, 21, 4)
@@ -107,25 +107,25 @@ def test_training_windows_are_25hz_rootless_and_already_canonical(tmp_path):
     np.testing.assert_array_equal(offset, 0.0)
     np.testing.assert_allclose(turn, identity[:, 0], atol=1e-12)
     # the second window's 5th frame is the 50 Hz file's frame 2 * (10 + 4), joint by joint
-    knee = prediction.PREDICTION_JOINTS.index(2)
+    knee = h36m_windows.PREDICTION_JOINTS.index(2)
     expected = rotations.axis_angle_to_quaternion(-np.round(sequence[28, 9:12], 7))
     np.testing.assert_allclose(np.abs(prepared.local_quaternions[1, 4, knee] @ expected), 1.0, atol=1e-9)
-    cached = prediction.load_h36m_windows(tmp_path, ["S1"], window=35, offset=10, cache_dir=cache)
+    cached = h36m_windows.load_h36m_windows(tmp_path, ["S1"], window=35, offset=10, cache_dir=cache)
     np.testing.assert_array_equal(cached.local_quaternions, prepared.local_quaternions)
 
 
 def test_training_windows_can_take_the_odd_50hz_frames_too(tmp_path):
     sequence = write_sequence(tmp_path / "S1" / "eating_2.txt", 301)
     cache = tmp_path / "cache"
-    both = prediction.load_h36m_windows(tmp_path, ["S1"], 35, 10, cache_dir=cache, phases=(0, 1))
-    even = prediction.load_h36m_windows(tmp_path, ["S1"], 35, 10, cache_dir=cache)
+    both = h36m_windows.load_h36m_windows(tmp_path, ["S1"], 35, 10, cache_dir=cache, phases=(0, 1))
+    even = h36m_windows.load_h36m_windows(tmp_path, ["S1"], 35, 10, cache_dir=cache)
     assert both.files == ("S1/eating_2@0", "S1/eating_2@1")
     np.testing.assert_array_equal(both.local_quaternions[: len(even.start_frame)], even.local_quaternions)
     odd = both.local_quaternions[len(even.start_frame) :]
     assert len(odd) == len(windows.window_starts(150, 35, 10))  # 301 frames: 151 even, 150 odd
     np.testing.assert_array_equal(both.file_index, np.repeat([0, 1], [len(even.start_frame), len(odd)]))
     # the odd phase's second window, 5th frame: the 50 Hz file's frame 2 * (10 + 4) + 1
-    knee = prediction.PREDICTION_JOINTS.index(2)
+    knee = h36m_windows.PREDICTION_JOINTS.index(2)
     expected = rotations.axis_angle_to_quaternion(-np.round(sequence[29, 9:12], 7))
     np.testing.assert_allclose(np.abs(odd[1, 4, knee] @ expected), 1.0, atol=1e-9)
 
@@ -199,8 +199,8 @@ def moving_windows(num_windows=3, window=65, speed=(0.3, 0.0, 0.4)):
 
 
 def test_bn2_prediction_zero_velocity_error_grows_with_the_distance_travelled():
-    scores = prediction.evaluate_bn2_prediction(moving_windows(), prediction.baseline_methods(), progress=False)
-    for n in prediction.BN2_PREDICTED_FRAMES:
+    scores = bn2_prediction.evaluate_bn2_prediction(moving_windows(), prediction.baseline_methods(), progress=False)
+    for n in bn2_prediction.BN2_PREDICTED_FRAMES:
         assert scores["zero_velocity"]["mpjpe"][str(n)] == pytest.approx(0.5 * n)
 
 
@@ -211,7 +211,7 @@ def test_bn2_prediction_hides_the_future_and_where_it_goes():
         seen.update(roots=root_positions.copy(), quaternions=local_quaternions.copy(), known=known.copy())
         return root_positions, local_quaternions
 
-    prediction.evaluate_bn2_prediction(moving_windows(), {"spy": spy}, progress=False)
+    bn2_prediction.evaluate_bn2_prediction(moving_windows(), {"spy": spy}, progress=False)
     assert seen["known"][:, :10].all() and not seen["known"][:, 10:].any()
     np.testing.assert_array_equal(seen["roots"][:, 10:], 0.0)
     np.testing.assert_array_equal(seen["quaternions"][:, 10:], np.broadcast_to([1.0, 0, 0, 0], (3, 55, 3, 4)))
@@ -251,7 +251,7 @@ def test_bench_h36m_prints_the_table_and_writes_the_bench_json(tmp_path, monkeyp
 
 @pytest.fixture(scope="module")
 def s5_test_set(h36m_dir, tmp_path_factory):
-    return prediction.load_h36m_test_set(h36m_dir, cache_dir=tmp_path_factory.mktemp("cache"))
+    return h36m_windows.load_h36m_test_set(h36m_dir, cache_dir=tmp_path_factory.mktemp("cache"))
 
 
 @pytest.mark.real_data
@@ -262,8 +262,8 @@ def test_s5_test_windows_cover_the_existing_actions(s5_test_set, h36m_dir, tmp_p
     assert s5_test_set.windows["directions"].files == ("S5/directions_2",)
     assert s5_test_set.windows["walking"].files == ("S5/walking_1", "S5/walking_2")
     assert np.bincount(s5_test_set.windows["walking"].file_index).tolist() == [128, 128]
-    prediction.load_h36m_test_set(h36m_dir, cache_dir=tmp_path)
-    again = prediction.load_h36m_test_set(h36m_dir, cache_dir=tmp_path)  # from the cache
+    h36m_windows.load_h36m_test_set(h36m_dir, cache_dir=tmp_path)
+    again = h36m_windows.load_h36m_test_set(h36m_dir, cache_dir=tmp_path)  # from the cache
     for action, prepared in s5_test_set.windows.items():
         np.testing.assert_array_equal(again.windows[action].start_frame, prepared.start_frame)
         np.testing.assert_array_equal(again.windows[action].local_quaternions, prepared.local_quaternions)
@@ -276,15 +276,15 @@ def test_zero_velocity_euler_error_matches_martinez_on_the_srnn_windows(s5_test_
         prepared = s5_test_set.windows[action]
         srnn = np.concatenate([np.flatnonzero(prepared.file_index == f)[:4] for f in (0, 1)])
         local = prepared.local_quaternions[srnn]
-        true = prediction.to_h36m_skeleton(local[:, 10:])
-        held = prediction.to_h36m_skeleton(np.repeat(local[:, 9:10], 25, axis=1))
+        true = h36m_windows.to_h36m_skeleton(local[:, 10:])
+        held = h36m_windows.to_h36m_skeleton(np.repeat(local[:, 9:10], 25, axis=1))
         error = prediction.euler_mae(prediction.martinez_euler_angles(held), prediction.martinez_euler_angles(true))
         np.testing.assert_allclose(error[[1, 3, 7, 9]], published, atol=0.005 + 1e-9)
 
 
 @pytest.mark.real_data
 def test_zero_velocity_on_two_actions_grows_with_the_horizon(s5_test_set):
-    two = prediction.H36MTestSet(
+    two = h36m_windows.H36MTestSet(
         s5_test_set.data_dir,
         "S5",
         s5_test_set.seed,

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from motionmae_core.data import h36m_windows
 from motionmae_core.model import kinematics_torch, rotations_torch
 from motionmae_core.motion import rotations
 from motionmae_core.motion import skeleton as kinematics
@@ -93,11 +94,10 @@ def test_torch_forward_kinematics_is_differentiable(chain):
 
 
 def test_mirror_symmetry_of_the_human36m_and_bandai_namco_skeletons(bandai_dir):
-    from motionmae_core.evaluation import prediction
     from motionmae_core.motion import bvh
 
-    symmetry = prediction.prediction_skeleton().mirror_symmetry()
-    names = prediction.prediction_skeleton().names
+    symmetry = h36m_windows.prediction_skeleton().mirror_symmetry()
+    names = h36m_windows.prediction_skeleton().names
     assert symmetry is not None and symmetry.axis == 0
     assert names[symmetry.partners[names.index("LeftHand")]] == "RightHand"
     assert names[symmetry.partners[names.index("Spine")]] == "Spine"

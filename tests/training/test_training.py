@@ -10,6 +10,7 @@ import pytest
 import torch
 from click.testing import CliRunner
 
+from motionmae_core.data import h36m_windows
 from motionmae_core.evaluation import benchmark, prediction
 from motionmae_core.model import masking
 from motionmae_core.model.checkpoint import load_checkpoint, load_model
@@ -190,7 +191,7 @@ def test_human36m_pretrain_then_prediction_finetune(h36m_dir, tmp_path):
     assert data["dataset"] == "h36m" and data["validation_files"] == "subject S11" and data["train_windows"] > 5000
 
     model = load_model(out / "finetune.pt")
-    test_set = prediction.load_h36m_test_set(h36m_dir, count=4)
+    test_set = h36m_windows.load_h36m_test_set(h36m_dir, count=4)
     methods = {**prediction.baseline_methods(), "model": benchmark.engine_method(model, frame_time=0.04)}
     scores = prediction.evaluate_h36m(test_set, methods, progress=False)
     assert set(scores["model"]) == set(test_set.actions) and len(test_set.actions) >= 10
