@@ -13,16 +13,15 @@ from pathlib import Path
 
 if (Path(__file__).parent / "motionmae_core").is_dir():  # the built extension
     from .motionmae_core import runtime
-    from .motionmae_core.motion import bone_names, bvh, engine, masks, retarget, rig_fill, rotations, skeleton, stopping
+    from .motionmae_core.motion import bone_names, bvh, engine, retarget, rig_fill, rotations, skeleton, stopping
 else:
     from motionmae_core import runtime
-    from motionmae_core.motion import bone_names, bvh, engine, masks, retarget, rig_fill, rotations, skeleton, stopping
+    from motionmae_core.motion import bone_names, bvh, engine, retarget, rig_fill, rotations, skeleton, stopping
 
 __all__ = [
     "bone_names",
     "bvh",
     "engine",
-    "masks",
     "retarget",
     "rig_fill",
     "rotations",

@@ -1,12 +1,14 @@
 """Fill Gaps and Predict Continuation: an armature's keys -> a take as arrays -> one core call -> new keys.
 
 The bpy access lives in :mod:`.keys` and :mod:`.bone_map`, the rules and the
-math in motionmae_core: which frames get keys (:mod:`motionmae_core.motion.masks`)
-and the fill itself, from Blender values to Blender values
-(:func:`motionmae_core.motion.rig_fill.fill_rig`). This module reads, calls
-and writes; it checks everything and fills before it writes anything, so a
-refused request leaves the action exactly as it was. Frames are Blender's
-integer frames; row t of every array is frame ``first_frame + t``.
+math in motionmae_core: one call per operation
+(:func:`motionmae_core.motion.rig_fill.fill_gaps`,
+:func:`~motionmae_core.motion.rig_fill.predict_continuation`) decides which
+frames get keys and fills them, from Blender values to Blender values. This
+module reads, calls and writes; it checks everything and fills before it
+writes anything, so a refused request leaves the action exactly as it was.
+Frames are Blender's integer frames; row t of every array is frame
+``first_frame + t``.
 
 With a model, the bone map and the rest-pose alignment
 (:func:`motionmae_core.motion.retarget.align_rest_poses`) say how the bones
@@ -24,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from . import bone_map, keys
-from .core import bone_names, engine, masks, retarget, rig_fill, runtime
+from .core import bone_names, engine, retarget, rig_fill, runtime
 
 SCOPES = ("ALL", "PREVIEW", "SELECTED")
 DEFAULT_STYLE = keys.KeyStyle()
@@ -269,9 +271,9 @@ def _bone_rows(data: ArmatureMotion, selected_bones_only: bool) -> np.ndarray:
     )
 
 
-def _fill(data: ArmatureMotion, method, lean_on_curves: bool, progress: Progress | None) -> rig_fill.RigFill:
+def _fill(data: ArmatureMotion, operation, *arguments, progress: Progress | None) -> rig_fill.RigFill:
     try:
-        return rig_fill.fill_rig(data.take, method, lean_on_curves, progress)
+        return operation(data.take, *arguments, progress=progress)
     except engine.FillError as error:
         # the engine counts frames from the start of the arrays it was given
         raise MotionMAEError(
@@ -279,9 +281,9 @@ def _fill(data: ArmatureMotion, method, lean_on_curves: bool, progress: Progress
         ) from None
 
 
-def _write(data: ArmatureMotion, filled: rig_fill.RigFill, write: np.ndarray, style: keys.KeyStyle) -> None:
-    """Keys the filled values on the frames ``write`` (T, J) marks, leaving each joint's keyed frames as they were."""
-    frames = data.first_frame + np.arange(data.num_frames)
+def _write(data: ArmatureMotion, filled: rig_fill.RigFill, style: keys.KeyStyle) -> None:
+    """Keys the filled values on the frames the fill says, leaving each joint's keyed frames as they were."""
+    frames, write = data.first_frame + np.arange(data.num_frames), filled.write
     for joint, rotation in enumerate(data.rotations):
         rows = write[:, joint]
         if rows.any() and rotation is not None and rotation.is_animated:
@@ -308,16 +310,15 @@ def fill_gaps(
     start = time.perf_counter()
     data = read_armature_motion(armature, scene, method)
     in_scope, writable = _scope_rows(data, scope, scene), _bone_rows(data, selected_bones_only)
-    gaps, write = masks.gap_frames_to_write(data.keyed, in_scope, writable, key_step)
-    if not gaps.any():
-        raise MotionMAEError(f"No gaps to fill on '{armature.name}' ({scope.lower()} scope): every frame is keyed")
-    # between keys, the model's fill leans towards the curves the animator has where it does worse on held-out keys
-    filled = _fill(data, method, lean_on_curves=True, progress=progress)
-    _write(data, filled, write, style)
+    try:
+        filled = _fill(data, rig_fill.fill_gaps, method, in_scope, writable, key_step, progress=progress)
+    except rig_fill.NothingToWrite as error:
+        raise MotionMAEError(f"No gaps to fill on '{armature.name}' ({scope.lower()} scope): {error}") from None
+    _write(data, filled, style)
     return FillReport(
-        gaps=masks.count_runs(gaps.any(axis=1)),
-        frames=int(write.any(axis=1).sum()),
-        bones=int(write.any(axis=0).sum()),
+        gaps=filled.gaps,
+        frames=int(filled.write.any(axis=1).sum()),
+        bones=int(filled.write.any(axis=0).sum()),
         seconds=time.perf_counter() - start,
     )
 
@@ -339,17 +340,16 @@ def predict_continuation(
     if num_frames < 1:
         raise MotionMAEError("Predict at least one frame")
     data = read_armature_motion(armature, scene, method, extra_frames=num_frames)
-    write = masks.continuation_frames_to_write(
-        data.num_frames, num_frames, _bone_rows(data, selected_bones_only), key_step
-    )
-    if not write.any():
-        raise MotionMAEError(f"No keyed bones of '{armature.name}' to continue (check the bone selection)")
-    filled = _fill(data, method, lean_on_curves=False, progress=progress)
-    _write(data, filled, write, style)
+    writable = _bone_rows(data, selected_bones_only)
+    try:
+        filled = _fill(data, rig_fill.predict_continuation, method, num_frames, writable, key_step, progress=progress)
+    except rig_fill.NothingToWrite:
+        raise MotionMAEError(f"No keyed bones of '{armature.name}' to continue (check the bone selection)") from None
+    _write(data, filled, style)
     return FillReport(
-        gaps=1,
-        frames=int(write.any(axis=1).sum()),
-        bones=int(write.any(axis=0).sum()),
+        gaps=filled.gaps,
+        frames=int(filled.write.any(axis=1).sum()),
+        bones=int(filled.write.any(axis=0).sum()),
         seconds=time.perf_counter() - start,
         predicted=True,
     )

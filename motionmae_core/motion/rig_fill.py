@@ -11,7 +11,7 @@ mode, with curves that stay continuous through the keys.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -56,14 +56,43 @@ class RigTake:
         return masks.known_frames(self.keyed, self.animated)
 
 
+class NothingToWrite(ValueError):
+    """The request leaves no frame to key; the message says why."""
+
+
 @dataclass(frozen=True)
 class RigFill:
     """What to key: per joint its bone's rotation values (T, C) in the bone's mode (None without a bone),
-    the root bone's locations (T, 3), and the filled motion on the model's skeleton."""
+    the root bone's locations (T, 3), and the filled motion on the model's skeleton; for an operation,
+    the frames (T, J) that get keys and how many gaps they are in."""
 
     rotations: list[np.ndarray | None]
     root_locations: np.ndarray
     motion: Motion
+    write: np.ndarray | None = None
+    gaps: int = 0
+
+
+def fill_gaps(take: RigTake, method, in_scope, writable_joints, key_step: int = 1, progress=None) -> RigFill:
+    """Fill Gaps: every gap between a joint's keys within ``in_scope`` (T,) frames, on ``writable_joints``
+    (J,), keyed every ``key_step``-th frame after a key; between the keys the fill leans towards the
+    take's own curves where the model does worse on held-out keys."""
+    gaps, write = masks.gap_frames_to_write(take.keyed, in_scope, writable_joints, key_step)
+    if not gaps.any():
+        raise NothingToWrite("every frame is keyed")
+    filled = fill_rig(take, method, lean_on_curves=True, progress=progress)
+    return replace(filled, write=write, gaps=masks.count_runs(gaps.any(axis=1)))
+
+
+def predict_continuation(
+    take: RigTake, method, num_frames: int, writable_joints, key_step: int = 1, progress=None
+) -> RigFill:
+    """Predict Continuation: the take's last ``num_frames`` frames (after its last key) on
+    ``writable_joints`` (J,), keyed every ``key_step``-th frame."""
+    write = masks.continuation_frames_to_write(len(take.keyed), num_frames, writable_joints, key_step)
+    if not write.any():
+        raise NothingToWrite("no keyed bones to continue")
+    return replace(fill_rig(take, method, lean_on_curves=False, progress=progress), write=write, gaps=1)
 
 
 def model_motion(take: RigTake) -> tuple[Motion, Motion]:

@@ -2,6 +2,7 @@
 values in each bone's rotation mode in, the filled values in the same modes out."""
 
 import numpy as np
+import pytest
 
 from motionmae_core.motion import engine, retarget, rig_fill, rotations
 from tests.motion.test_engine import EchoModel
@@ -82,3 +83,23 @@ def test_progress_counts_up_to_all_of_the_models_windows():
     told.clear()
     rig_fill.fill_rig(take, "interpolation", progress=told.append)
     assert told == []  # a baseline runs no windows
+
+
+def test_fill_gaps_says_which_frames_get_keys_and_refuses_a_take_without_gaps():
+    take = make_take()
+    in_scope, writable = np.arange(FRAMES) <= 12, np.array([True, True, False])
+    filled = rig_fill.fill_gaps(take, "interpolation", in_scope, writable, key_step=2)
+    np.testing.assert_array_equal(np.flatnonzero(filled.write[:, 0]), [2, 4, 8, 10])  # keys on 0, 6, 12
+    assert not filled.write[:, 2].any() and filled.gaps == 2
+    take.keyed[:] = True
+    with pytest.raises(rig_fill.NothingToWrite, match="every frame is keyed"):
+        rig_fill.fill_gaps(take, "interpolation", in_scope, writable)
+
+
+def test_a_continuation_keys_the_frames_after_the_last_key():
+    take = make_take()
+    take.keyed[25:] = False  # the last key on frame 24: 6 frames to predict
+    filled = rig_fill.predict_continuation(take, "interpolation", 6, np.ones(3, dtype=bool))
+    np.testing.assert_array_equal(np.flatnonzero(filled.write[:, 0]), np.arange(25, 31))
+    with pytest.raises(rig_fill.NothingToWrite):
+        rig_fill.predict_continuation(take, "interpolation", 6, np.zeros(3, dtype=bool))
