@@ -21,6 +21,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -103,15 +104,19 @@ class ArmatureMotion:
     def animated(self) -> np.ndarray:
         return self.take.animated
 
+    @cached_property
+    def _model_motion(self):
+        return rig_fill.model_motion(self.take)
+
     @property
     def motion(self):
         """The take on the model's skeleton, known where keyed (what the engine fills)."""
-        return rig_fill.model_motion(self.take)[0]
+        return self._model_motion[0]
 
     @property
     def curves(self):
         """What the F-curves give on every frame now, on the model's skeleton."""
-        return rig_fill.model_motion(self.take)[1]
+        return self._model_motion[1]
 
 
 def _check_armature(armature) -> None:

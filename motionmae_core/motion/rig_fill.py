@@ -98,11 +98,14 @@ def predict_continuation(
 def model_motion(take: RigTake) -> tuple[Motion, Motion]:
     """The take on the model's skeleton: (what the engine fills, its known values from the keys; what the
     F-curves give on every frame, the curves an animator already has)."""
-    bones, curve_bones = _bone_poses(take, take.known), _bone_poses(take, None)
+    return _motions(take, _bone_poses(take))
+
+
+def _motions(take: RigTake, bone_poses) -> tuple[Motion, Motion]:
     skeleton = take.mapping.skeleton
     return tuple(
         Motion(skeleton, *retarget.rig_to_model(take.mapping, *poses), take.frame_time, name=take.name)
-        for poses in (bones, curve_bones)
+        for poses in bone_poses
     )
 
 
@@ -115,14 +118,14 @@ def fill_rig(
     """Fills the take where it is not known with ``method`` (a model or a baseline's name); with
     ``lean_on_curves``, where the model does worse on held-out keys the fill leans towards the take's
     own curves (:func:`.engine.fill_motion`). ``progress`` is told the share of the model's windows done."""
-    motion, curves = model_motion(take)
+    bone_poses = _bone_poses(take)
+    motion, curves = _motions(take, bone_poses)
     known = take.known
     filled = engine.fill_motion(
         motion, known, method, curves if lean_on_curves else None, _counter(progress, motion, known, method)
     )
-    bone_quaternions, bone_locations = _bone_poses(take, known)
     pose_quaternions, root_locations = retarget.model_to_rig(
-        take.mapping, filled.root_positions, filled.local_quaternions, bone_quaternions, bone_locations
+        take.mapping, filled.root_positions, filled.local_quaternions, *bone_poses[0]
     )
     values: list[np.ndarray | None] = [None] * len(take.rotations)
     euler_joints: dict[str, list[int]] = {}
@@ -147,24 +150,28 @@ def fill_rig(
     return RigFill(values, root_locations, filled)
 
 
-def _bone_poses(take: RigTake, known: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """The rig's bone rotations (T, N, 4) and locations (T, N, 3): the mapped bones' on their ``known``
-    frames (every frame with None), the chains' on every frame, the identity elsewhere."""
+def _bone_poses(take: RigTake):
+    """The rig's bone rotations (T, N, 4) and locations (T, N, 3), twice: as the keys give them (the mapped
+    bones' on their known frames, the identity elsewhere) and as the F-curves give them on every frame; the
+    chains' on every frame in both. Each bone's values are turned into quaternions once."""
     mapping = take.mapping
-    num_frames = len(take.keyed)
-    quaternions = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (num_frames, len(mapping.rig.names), 1))
-    locations = np.zeros((num_frames, len(mapping.rig.names), 3))
-    everywhere = np.ones(num_frames, dtype=bool)
+    num_frames, root = len(take.keyed), mapping.joint_bones[0]
+    curve_quaternions = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (num_frames, len(mapping.rig.names), 1))
+    curve_locations = np.zeros((num_frames, len(mapping.rig.names), 3))
     for joint, rotation in enumerate(take.rotations):
         if rotation is not None:
-            rows = everywhere if known is None else known[:, joint]
-            quaternions[rows, mapping.joint_bones[joint]] = rotation.quaternions()[rows]
-    rows = everywhere if known is None else known[:, 0]
-    locations[rows, mapping.joint_bones[0]] = take.root_locations[rows]
+            curve_quaternions[:, mapping.joint_bones[joint]] = rotation.quaternions()
+    curve_locations[:, root] = take.root_locations
     for bone, (rotation, location) in take.chain_poses.items():
-        quaternions[:, bone] = rotation.quaternions()
-        locations[:, bone] = location
-    return quaternions, locations
+        curve_quaternions[:, bone] = rotation.quaternions()
+        curve_locations[:, bone] = location
+    quaternions, locations = curve_quaternions.copy(), curve_locations.copy()
+    unknown = ~take.known
+    for joint, rotation in enumerate(take.rotations):
+        if rotation is not None:
+            quaternions[unknown[:, joint], mapping.joint_bones[joint]] = [1.0, 0.0, 0.0, 0.0]
+    locations[unknown[:, 0], root] = 0.0
+    return (quaternions, locations), (curve_quaternions, curve_locations)
 
 
 def _counter(progress, motion: Motion, known: np.ndarray, method):
