@@ -126,16 +126,46 @@ def frame_scale(model: MotionModel, frame_time: float) -> float:
     return model_frame_time / frame_time
 
 
+@dataclass(frozen=True)
+class _Guess:
+    """A take's first guess (its unknown values guessed from the known ones alone) and what it knows."""
+
+    roots: np.ndarray  # (T, 3)
+    quaternions: np.ndarray  # (T, J, 4)
+    known: np.ndarray  # (T, J)
+
+
+def _first_guess(root_positions, local_quaternions, known, scale: float = 1.0) -> _Guess:
+    return _Guess(*baselines.first_guess(root_positions, local_quaternions, known, scale), known)
+
+
+@dataclass(frozen=True)
+class _WindowPlan:
+    """A take's first guess, the same at the model's rate, that padded with unknown frames to at least one
+    window, and the windows of the model's rate that fill it: where each starts, and for each of its frames
+    the joints whose keys around that frame it holds."""
+
+    take: _Guess
+    at_model_rate: _Guess
+    padded: _Guess
+    starts: np.ndarray  # (N,)
+    holds_keys: np.ndarray  # (N, W, J)
+
+
 def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fallback: Motion | None, progress=None):
     """The first guess at the take's rate, corrected by the model at its own rate, as far as the held-out
-    keys say the correction helps."""
+    keys say the correction helps. The take and its refills with keys held out go through the model
+    together, in full batches."""
     scale = frame_scale(model, motion.frame_time)
-    roots, quaternions = motion.root_positions, motion.local_quaternions
-    guess_roots, guess_quaternions = baselines.first_guess(roots, quaternions, known, scale)
-    root_step, turns = _correction(model, guess_roots, guess_quaternions, known, scale, progress)
+    take = _first_guess(motion.root_positions, motion.local_quaternions, known, scale)
+    plan = _plan_windows(model, take, scale)
+    refills = _held_out_refills(model, motion, known, scale)
+    plans = [plan] + [refill.plan for refill in refills]
+    (root_step, turns), *refill_corrections = _corrections(model, plans, scale, progress)
+    guess_roots, guess_quaternions = take.roots, take.quaternions
     corrected_roots = guess_roots + root_step
     corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
-    evidence = held_out_evidence(model, motion, known, scale, progress)
+    evidence = _held_out_evidence(motion, known, refills, refill_corrections)
     unknown = ~known.all(axis=1)
     root_weight, pose_weight = 1.0, 1.0
     if evidence is not None and unknown.any():
@@ -167,15 +197,31 @@ def model_correction(
     A take at another frame rate than the model's is filled at the model's rate: each key moves to the
     nearest frame of that rate, and the model's changes there are carried back to the take's frames
     by interpolation, so the keys' own curve between keys keeps the take's timing."""
-    guess_roots, guess_quaternions = baselines.first_guess(root_positions, local_quaternions, known, scale)
-    return _correction(model, guess_roots, guess_quaternions, known, scale, progress)
+    take = _first_guess(root_positions, local_quaternions, known, scale)
+    return _corrections(model, [_plan_windows(model, take, scale)], scale, progress)[0]
 
 
-def _correction(model, guess_roots, guess_quaternions, known, scale, progress=None):
-    """:func:`model_correction` of a take whose unknown values are its first guess (which depends on the
-    known values alone), so that it is not made again."""
-    step, turn = _model_change(model, guess_roots, guess_quaternions, known, scale, progress)
-    return within_the_keys(step, turn, guess_roots, guess_quaternions, known, model.skeleton)
+def _corrections(model, plans: list[_WindowPlan], scale: float, progress=None):
+    """:func:`model_correction` of each planned take, all their windows through the model together."""
+    return [
+        _change_to_the_guess(plan, filled, scale, model.skeleton)
+        for plan, filled in zip(plans, _fill_windows(model, plans, progress), strict=True)
+    ]
+
+
+def _change_to_the_guess(plan: _WindowPlan, filled, scale: float, skeleton: Skeleton):
+    """The root's step and the joints' turns from a take's first guess to the model's fill of it at the
+    model's rate, carried back to the take's rate."""
+    at_model_rate, take = plan.at_model_rate, plan.take
+    step, turn = _difference(at_model_rate.roots, at_model_rate.quaternions, *filled, at_model_rate.known)
+    if scale != 1.0:
+        step, turn = _resample(step, turn, np.arange(len(take.known)) / scale)
+        # in a gap shorter than a few of the model's frames the keys' own cubic is closer than a correction
+        # moved by up to half a frame with the keys (at 120 fps: 0.04 against 0.05 cm at keys every 5 frames)
+        unchanged = take.known | (_gap_lengths_per_joint(take.known) < SHORTEST_CORRECTED_GAP * scale)
+        step = np.where(unchanged[:, :1], 0.0, step)
+        turn = np.where(unchanged[..., None], [1.0, 0.0, 0.0, 0.0], turn)
+    return within_the_keys(step, turn, take.roots, take.quaternions, take.known, skeleton)
 
 
 # The model may move the root off the keys' path by at most what the root moves between the keys around a
@@ -208,33 +254,20 @@ def _body_size(skeleton: Skeleton) -> float:
     return float(length.max())
 
 
-def _model_change(model, root_positions, local_quaternions, known, scale, progress=None):
-    """The model's step and turns from the first guess, which the take's unknown values hold."""
-    num_frames = len(known)
-    if scale == 1.0:
-        filled_roots, filled_quaternions = _fill_windows(model, root_positions, local_quaternions, known, progress)
-        return _difference(root_positions, local_quaternions, filled_roots, filled_quaternions, known)
-
-    _check_gaps_fit(known, model.window_length, scale, model.skeleton.names)
-    source = _keys_at_model_rate(known, scale)
+def _at_model_rate(model, take: _Guess, scale: float) -> _Guess:
+    """The take's keys moved each to the nearest frame of the model's rate, the first guess made again there."""
+    _check_gaps_fit(take.known, model.window_length, scale, model.skeleton.names)
+    source = _keys_at_model_rate(take.known, scale)
     model_known = source >= 0
-    model_frames = len(source)
-    model_times = np.arange(model_frames) * scale
-    resampled_roots, resampled_quaternions = _resample(root_positions, local_quaternions, model_times)
-    model_roots = np.where(model_known[:, :1], root_positions[np.maximum(source[:, 0], 0)], resampled_roots)
+    model_times = np.arange(len(source)) * scale
+    resampled_roots, resampled_quaternions = _resample(take.roots, take.quaternions, model_times)
+    model_roots = np.where(model_known[:, :1], take.roots[np.maximum(source[:, 0], 0)], resampled_roots)
     model_quaternions = np.where(
         model_known[..., None],
-        local_quaternions[np.maximum(source, 0), np.arange(known.shape[1])],
+        take.quaternions[np.maximum(source, 0), np.arange(take.known.shape[1])],
         resampled_quaternions,
     )
-    guess_roots, guess_quaternions = baselines.first_guess(model_roots, model_quaternions, model_known)
-    filled_roots, filled_quaternions = _fill_windows(model, guess_roots, guess_quaternions, model_known, progress)
-    step, turn = _difference(guess_roots, guess_quaternions, filled_roots, filled_quaternions, model_known)
-    step, turn = _resample(step, turn, np.arange(num_frames) / scale)
-    # in a gap shorter than a few of the model's frames the keys' own cubic is closer than a correction moved
-    # by up to half a frame with the keys (at 120 fps: 0.04 against 0.05 cm at keys every 5 frames)
-    unchanged = known | (_gap_lengths_per_joint(known) < SHORTEST_CORRECTED_GAP * scale)
-    return np.where(unchanged[:, :1], 0.0, step), np.where(unchanged[..., None], [1.0, 0.0, 0.0, 0.0], turn)
+    return _first_guess(model_roots, model_quaternions, model_known)
 
 
 def _keys_at_model_rate(known: np.ndarray, scale: float) -> np.ndarray:
@@ -340,21 +373,50 @@ class HeldOutEvidence:
         return min(share, LARGEST_CHANGE * guess_error / mean_change)
 
 
+@dataclass(frozen=True)
+class _HeldOutRefill:
+    """Part of a take with every other key left out, to be filled again: its frames, the keys left out,
+    each frame's distance from the nearest kept key, and the windows that fill the thinned part."""
+
+    frames: slice
+    held_out: np.ndarray  # (n,)
+    distance: np.ndarray  # (n,)
+    plan: _WindowPlan
+
+
 def held_out_evidence(
     model: MotionModel, motion: Motion, known: np.ndarray, scale: float, progress: Progress | None = None
 ) -> HeldOutEvidence | None:
     """The model's fill of the take with every other key left out, scored on those keys (None where no
     key can be left out); a long take only in a few windows spread over it (:func:`evidence_spans`)."""
-    parts = []
+    refills = _held_out_refills(model, motion, known, scale)
+    corrections = _corrections(model, [refill.plan for refill in refills], scale, progress)
+    return _held_out_evidence(motion, known, refills, corrections)
+
+
+def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) -> list[_HeldOutRefill]:
+    """The parts of the take (:func:`evidence_spans`) with keys that can be left out, planned for refilling."""
+    refills = []
     for frames in evidence_spans(len(known), _window_span(model.window_length, scale)):
+        held_out, distance = _held_out_frames(known[frames], model.window_length, scale)
+        if not held_out.any():
+            continue
+        thinned = known[frames] & ~held_out[:, None]
+        take = _first_guess(motion.root_positions[frames], motion.local_quaternions[frames], thinned, scale)
         try:
-            part = _held_out_refill(model, motion, known, frames, scale, progress)
+            plan = _plan_windows(model, take, scale)
         except FillError:  # a joint's own gap, with the keys around it held out, that no window holds
             continue
-        if part is not None:
-            parts.append(part)
-    if not parts:
+        refills.append(_HeldOutRefill(frames, held_out, distance, plan))
+    return refills
+
+
+def _held_out_evidence(motion: Motion, known: np.ndarray, refills, corrections) -> HeldOutEvidence | None:
+    if not refills:
         return None
+    parts = [
+        _held_out_errors(motion, refill, correction) for refill, correction in zip(refills, corrections, strict=True)
+    ]
     root_error, root_correction, pose_error, pose_correction, distance = (
         np.concatenate(values) for values in zip(*parts, strict=True)
     )
@@ -393,26 +455,20 @@ def _held_out_frames(known: np.ndarray, window: int, scale: float) -> tuple[np.n
     return held_out, distance
 
 
-def _held_out_refill(model, motion: Motion, known, frames: slice, scale: float, progress=None):
-    """Every other key of the take's ``frames`` left out and refilled there: at those keys the first
-    guess's error and the model's correction, for the root (N, 3) and the pose (N, J, 3), and each one's
-    distance from the nearest kept key; None where no key can be left out."""
-    known = known[frames]
-    held_out, distance = _held_out_frames(known, model.window_length, scale)
-    if not held_out.any():
-        return None
-    thinned = known & ~held_out[:, None]
-    roots, quaternions = motion.root_positions[frames], motion.local_quaternions[frames]
-    guess_roots, guess_quaternions = baselines.first_guess(roots, quaternions, thinned, scale)
-    step, turns = _correction(model, guess_roots, guess_quaternions, thinned, scale, progress)
-    model_quaternions = rotations.quaternion_multiply(guess_quaternions[held_out], turns[held_out])
-    poses = _pose(
-        motion.skeleton, np.concatenate([guess_quaternions[held_out], quaternions[held_out], model_quaternions])
-    )
+def _held_out_errors(motion: Motion, refill: _HeldOutRefill, correction):
+    """At the keys a refill left out, the first guess's error and the model's correction, for the root
+    (N, 3) and the pose (N, J, 3), and each key's distance from the nearest kept key."""
+    step, turns = correction
+    held_out, guess = refill.held_out, refill.plan.take
+    true_roots = motion.root_positions[refill.frames][held_out]
+    true_quaternions = motion.local_quaternions[refill.frames][held_out]
+    guess_quaternions = guess.quaternions[held_out]
+    model_quaternions = rotations.quaternion_multiply(guess_quaternions, turns[held_out])
+    poses = _pose(motion.skeleton, np.concatenate([guess_quaternions, true_quaternions, model_quaternions]))
     guess_pose, true_pose, model_pose = np.split(poses, 3)
     pose_error, pose_correction = true_pose - guess_pose, model_pose - guess_pose
-    root_error = roots[held_out] - guess_roots[held_out]
-    return root_error, step[held_out], pose_error, pose_correction, distance[held_out]
+    root_error = true_roots - guess.roots[held_out]
+    return root_error, step[held_out], pose_error, pose_correction, refill.distance[held_out]
 
 
 def _pose(skeleton: Skeleton, local_quaternions: np.ndarray) -> np.ndarray:
@@ -466,79 +522,107 @@ def _window_starts(known: np.ndarray, window: int) -> np.ndarray:
     return np.unique(np.concatenate([regular, np.clip(centred, 0, last_start)]))
 
 
-def _fill_windows(model: MotionModel, root_positions, local_quaternions, known, progress=None):
-    """The model over the whole clip in overlapping windows of its length, blended; the clip's unknown
-    values are the first guess (which depends on the known values only)."""
-    num_frames, num_joints = known.shape
-    window = model.window_length
+def _plan_windows(model: MotionModel, take: _Guess, scale: float) -> _WindowPlan:
+    """The windows that fill ``take`` at the model's rate; FillError where a gap fits none."""
+    window, num_joints = model.window_length, take.known.shape[1]
+    at_model_rate = take if scale == 1.0 else _at_model_rate(model, take, scale)
+    known = at_model_rate.known
+    num_frames = len(known)
     starts = _window_starts(known, window)
-    previous_key, next_key = baselines._previous_and_next_keys(known)
 
     # Short clips are padded to one whole window with unknown frames, thrown away afterwards. The first guess
     # the model corrects is made over the whole (padded) clip, so a window whose gap runs past its edge still
     # sees the key beyond it through the guess, and the padding holds the guess beyond the last keys, as the
     # hidden tail of a training window does.
-    padded_frames = max(num_frames, window)
-    pad = padded_frames - num_frames
-    known_padded = np.concatenate([known, np.zeros((pad, num_joints), dtype=bool)])
-    root_padded, quaternions_padded = root_positions, local_quaternions
+    padded = at_model_rate
+    pad = max(num_frames, window) - num_frames
     if pad:
-        root_padded, quaternions_padded = baselines.first_guess(
-            np.concatenate([root_positions, np.repeat(root_positions[-1:], pad, axis=0)]),
-            np.concatenate([local_quaternions, np.repeat(local_quaternions[-1:], pad, axis=0)]),
-            known_padded,
+        padded = _first_guess(
+            np.concatenate([at_model_rate.roots, np.repeat(at_model_rate.roots[-1:], pad, axis=0)]),
+            np.concatenate([at_model_rate.quaternions, np.repeat(at_model_rate.quaternions[-1:], pad, axis=0)]),
+            np.concatenate([known, np.zeros((pad, num_joints), dtype=bool)]),
         )
 
-    # A window helps a frame only if it also holds the keys around it; inside that, trust its centre most.
+    # A window helps a frame only if it also holds the keys around it.
+    previous_key, next_key = baselines._previous_and_next_keys(known)
+    frames = starts[:, None] + np.arange(window)  # (N, W)
+    inside = np.minimum(frames, num_frames - 1)
+    previous_key, next_key = previous_key[inside], next_key[inside]  # (N, W, J)
+    holds_keys = (
+        ((previous_key < 0) | (previous_key >= starts[:, None, None]))
+        & ((next_key >= num_frames) | (next_key < (starts + window)[:, None, None]))
+        & (frames < num_frames)[..., None]
+    )
+    windows_holding = np.zeros((len(padded.known), num_joints), dtype=np.int64)
+    np.add.at(windows_holding, frames, holds_keys)
+    uncovered = ~known & (windows_holding[:num_frames] == 0)
+    if uncovered.any():
+        frame, joint = np.argwhere(uncovered)[0]
+        raise FillError(_gap_message(known, frame, joint, model.skeleton.names[joint], window))
+    return _WindowPlan(take, at_model_rate, padded, starts, holds_keys)
+
+
+def _fill_windows(model: MotionModel, plans: list[_WindowPlan], progress=None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The model over each planned take in its overlapping windows, blended: (roots, quaternions) at the
+    model's rate; the windows of all the takes go through the model together, WINDOWS_PER_BATCH at a time."""
+    window = model.window_length
+    # inside the windows that hold the keys around a frame, trust each one's centre most
     position_in_window = np.arange(window)
     taper = np.minimum(position_in_window + 1, window - position_in_window).astype(np.float64)
-    weight_sum = np.zeros((padded_frames, num_joints))
-    root_sum = np.zeros((padded_frames, 3))
-    quaternion_sum = np.zeros((padded_frames, num_joints, 4))
-    for batch in range(0, len(starts), WINDOWS_PER_BATCH):
-        batch_starts = starts[batch : batch + WINDOWS_PER_BATCH]
-        frames = batch_starts[:, None] + np.arange(window)  # (K, W)
-        window_roots, window_quaternions = root_padded[frames], quaternions_padded[frames]
+    sums = []
+    for plan in plans:
+        padded_frames, num_joints = plan.padded.known.shape
+        sums.append(
+            (
+                np.zeros((padded_frames, num_joints)),
+                np.zeros((padded_frames, 3)),
+                np.zeros((padded_frames, num_joints, 4)),
+            )
+        )
+    queue = [(plan, number, k) for number, plan in enumerate(plans) for k in range(len(plan.starts))]
+    for batch in range(0, len(queue), WINDOWS_PER_BATCH):
+        members = queue[batch : batch + WINDOWS_PER_BATCH]
+        spans = [slice(plan.starts[k], plan.starts[k] + window) for plan, _, k in members]
+        window_roots = np.stack([plan.padded.roots[span] for (plan, _, _), span in zip(members, spans, strict=True)])
+        window_quaternions = np.stack(
+            [plan.padded.quaternions[span] for (plan, _, _), span in zip(members, spans, strict=True)]
+        )
+        window_known = np.stack([plan.padded.known[span] for (plan, _, _), span in zip(members, spans, strict=True)])
         offset, turn = framing.canonical_transform(
             window_roots, window_quaternions[..., 0, :], min(REFERENCE_FRAME, window - 1)
         )
         canonical_roots, canonical_root_rotations = framing.apply_transform(
             window_roots, window_quaternions[..., 0, :], offset, turn
         )
-        window_quaternions = window_quaternions.copy()
-        window_quaternions[..., 0, :] = canonical_root_rotations
-        roots, quaternions = model.complete(canonical_roots, window_quaternions, known_padded[frames])
+        canonical_quaternions = window_quaternions.copy()
+        canonical_quaternions[..., 0, :] = canonical_root_rotations
+        roots, quaternions = model.complete(canonical_roots, canonical_quaternions, window_known)
         if progress is not None:
-            progress(len(batch_starts))
+            progress(len(members))
         roots, root_rotations = framing.undo_transform(roots, quaternions[..., 0, :], offset, turn)
         quaternions[..., 0, :] = root_rotations
-        for k, start in enumerate(batch_starts):
-            span = slice(start, start + window)
-            inside = frames[k] < num_frames
-            prev_k = previous_key[np.clip(frames[k], 0, num_frames - 1)]
-            next_k = next_key[np.clip(frames[k], 0, num_frames - 1)]
-            holds_keys = (
-                ((prev_k < 0) | (prev_k >= start)) & ((next_k >= num_frames) | (next_k < start + window))
-            ) & inside[:, None]
-            weight = holds_keys * taper[:, None]
+        for (plan, number, k), span, window_quaternion, filled_roots, filled_quaternions in zip(
+            members, spans, window_quaternions, roots, quaternions, strict=True
+        ):
+            weight_sum, root_sum, quaternion_sum = sums[number]
+            weight = plan.holds_keys[k] * taper[:, None]
             aligned = np.where(
-                (quaternions[k] * quaternions_padded[span]).sum(-1, keepdims=True) < 0, -quaternions[k], quaternions[k]
+                (filled_quaternions * window_quaternion).sum(-1, keepdims=True) < 0,
+                -filled_quaternions,
+                filled_quaternions,
             )
             weight_sum[span] += weight
             quaternion_sum[span] += weight[..., None] * aligned
-            root_sum[span] += weight[:, :1] * roots[k]
+            root_sum[span] += weight[:, :1] * filled_roots
 
-    unknown = ~known
-    uncovered = unknown & (weight_sum[:num_frames] == 0)
-    if uncovered.any():
-        frame, joint = np.argwhere(uncovered)[0]
-        raise FillError(_gap_message(known, frame, joint, model.skeleton.names[joint], window))
-    weight_sum = weight_sum[:num_frames]
-    filled_quaternions = rotations.normalize_quaternion(
-        quaternion_sum[:num_frames] / np.maximum(weight_sum, 1e-12)[..., None]
-    )
-    filled_roots = root_sum[:num_frames] / np.maximum(weight_sum[:, :1], 1e-12)
-    return filled_roots, filled_quaternions
+    filled = []
+    for plan, (weight_sum, root_sum, quaternion_sum) in zip(plans, sums, strict=True):
+        num_frames = len(plan.at_model_rate.known)
+        weight_sum = np.maximum(weight_sum[:num_frames], 1e-12)
+        filled_roots = root_sum[:num_frames] / weight_sum[:, :1]
+        filled_quaternions = rotations.normalize_quaternion(quaternion_sum[:num_frames] / weight_sum[..., None])
+        filled.append((filled_roots, filled_quaternions))
+    return filled
 
 
 def _gap_message(known, frame, joint, joint_name, window, between_limit=None, outside_limit=None) -> str:

@@ -198,9 +198,13 @@ def test_fill_every_tenth_frame_matches_engine_and_undoes_in_one_step(addon, emp
 
 
 @pytest.mark.real_data
-def test_the_fill_tells_its_progress_up_to_all_of_it(addon, empty_blend, clip_path, shipped_model):
-    """What the operators show in Blender's progress cursor: the share of the model's windows filled."""
+def test_the_fill_tells_its_progress_up_to_all_of_it(addon, empty_blend, clip_path, shipped_model, monkeypatch):
+    """What the operators show in Blender's progress cursor: the share of the model's windows filled,
+    after each batch of them (here of 4, so that this take's 9 windows take several)."""
     from blender_addon import fill
+    from motionmae_core.motion import engine
+
+    monkeypatch.setattr(engine, "WINDOWS_PER_BATCH", 4)
 
     armature = import_clip(empty_blend, clip_path)
     block(armature, [*range(1, 268, 10), 267])

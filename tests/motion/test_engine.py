@@ -137,7 +137,7 @@ def test_cubic_between_keys_bends_a_long_gap_as_much_as_one_of_bend_frames():
 
 
 class RecordingModel(EchoModel):
-    """Keeps what the fill itself hands it (a later call checks the fill on held-out keys)."""
+    """Keeps what the first call hands it: the take's own windows, then its refill with keys held out."""
 
     def complete(self, root_positions, local_quaternions, known):
         if not hasattr(self, "given"):
@@ -153,7 +153,7 @@ def test_short_clip_is_padded_to_one_window_with_the_first_guess():
     filled = engine.fill_motion(motion, known, model)
     assert filled.num_frames == 30
     _, given_quaternions, given_known = model.given
-    assert given_known.shape == (1, 65, 4) and not given_known[0, 30:].any()
+    assert given_known.shape == (2, 65, 4) and not given_known[0, 30:].any()
     padded = np.concatenate([motion.local_quaternions, np.repeat(motion.local_quaternions[-1:], 35, axis=0)])
     padded_known = np.concatenate([known, np.zeros((35, 4), dtype=bool)])
     _, expected = baselines.first_guess(np.zeros((65, 3)), padded, padded_known)
