@@ -3,7 +3,8 @@
 The zip holds, at its root, the manifest and the add-on (blender_addon/),
 plus a copy of motionmae_core's torch-free folders (motion/, runtime/ and
 weights/) under motionmae_core/, which the add-on imports relative to its own package (blender_addon/core.py),
-and the shipped weights when there are any. Blender installs it with
+the shipped weights when there are any, and the wheels the manifest lists, as pip downloads them from the
+package index (kept in build/wheels). Blender installs it with
 Extensions > Install from Disk, or
 ``bpy.ops.extensions.package_install_files(filepath=..., repo="user_default")``.
 
@@ -13,6 +14,8 @@ Extensions > Install from Disk, or
 from __future__ import annotations
 
 import argparse
+import subprocess
+import sys
 import tomllib
 import zipfile
 from pathlib import Path
@@ -25,6 +28,7 @@ CORE = REPO / "motionmae_core"
 CORE_FOLDERS = ("motion", "runtime", "weights")
 # bpy code of the benchmarks, not of the add-on
 NOT_SHIPPED = ("bezier_baseline.py", "blender_jobs.py", "rig_benchmark.py")
+WHEELS = REPO / "build" / "wheels"
 
 
 def _shipped(path: Path) -> bool:
@@ -53,12 +57,29 @@ def extension_files() -> dict[str, Path]:
     return files
 
 
+def wheel_files() -> dict[str, Path]:
+    """Archive name -> wheel, for the wheels the manifest lists, each downloaded unmodified from the package
+    index (as Blender requires) the first time; a wheel's file name says the project and version to fetch."""
+    files = {}
+    for listed in tomllib.loads(MANIFEST.read_text()).get("wheels", []):
+        name = Path(listed).name
+        path = WHEELS / name
+        if not path.is_file():
+            project, version = name.split("-")[:2]
+            command = [sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:"]
+            subprocess.run([*command, "--dest", str(WHEELS), f"{project}=={version}"], check=True)
+        if not path.is_file():
+            raise FileNotFoundError(f"pip downloaded no {name} for the manifest's wheels")
+        files[Path(listed).as_posix().removeprefix("./")] = path
+    return files
+
+
 def build(output_dir: Path) -> Path:
     version = tomllib.loads(MANIFEST.read_text())["version"]
     output_dir.mkdir(parents=True, exist_ok=True)
     archive = output_dir / f"motionmae-{version}.zip"
     with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as zip_file:
-        for name, path in extension_files().items():
+        for name, path in {**extension_files(), **wheel_files()}.items():
             zip_file.write(path, name)
     return archive
 

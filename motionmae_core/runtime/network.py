@@ -9,7 +9,15 @@ of the attention scores).
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
+
+try:
+    from threadpoolctl import threadpool_limits
+except ImportError:  # the extension bundles it; without it the passes run one after another
+    threadpool_limits = None
 
 from ..motion import rotations
 from ..motion.skeleton import forward_kinematics
@@ -21,6 +29,10 @@ THREE_LAYERS = (0, 2, 4)
 # windows through the network together: a window's activations (1,365 tokens of 64 to 128 values) stay in the
 # CPU's cache between layers, where a batch of 32 windows' would not, and its matrix products are large enough
 WINDOWS_PER_PASS = 2
+
+
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 class SpaceTimeBlock:
@@ -129,11 +141,24 @@ class RuntimeModel:
         global_positions = global_positions.astype(np.float32)
         completed_6d = np.empty_like(rotation_6d)
         completed_root = np.empty_like(root)
-        for first in range(0, batch, WINDOWS_PER_PASS):
-            part = slice(first, first + WINDOWS_PER_PASS)
+
+        def reconstruct(part: slice) -> None:
             completed_6d[part], completed_root[part] = self._reconstruct(
                 root[part], rotation_6d[part], global_positions[part], known[part]
             )
+
+        passes = [slice(first, first + WINDOWS_PER_PASS) for first in range(0, batch, WINDOWS_PER_PASS)]
+        workers = min(len(passes), _cores())
+        if workers > 1 and threadpool_limits is not None:
+            # One pass per core, each with a one-threaded BLAS: a pass's matrix products are too small for a
+            # threaded BLAS to gain anything, and numpy's elementwise steps (exponentials, divisions, layer
+            # norms) use one core each, so passes side by side keep every core busy (2 cores: 16 ms a
+            # window, against 24 one pass at a time with either BLAS)
+            with threadpool_limits(limits=1, user_api="blas"), ThreadPoolExecutor(workers) as pool:
+                list(pool.map(reconstruct, passes))
+        else:
+            for part in passes:
+                reconstruct(part)
 
         filled = rotations.rotation_6d_to_quaternion(completed_6d)
         # the hemisphere of the value given there (an engine's first guess), for continuous keys

@@ -109,6 +109,9 @@ def test_zip_holds_the_addon_and_the_torch_free_core(tmp_path):
     weights = {f"motionmae_core/weights/{path.name}" for path in (REPO / "motionmae_core" / "weights").glob("*.npz")}
     assert weights and {name for name in names if name.startswith("motionmae_core/weights/")} == weights
     assert not [name for name in names if name.endswith(".pt")]
+    # the wheels the manifest lists (threadpoolctl, for the runtime's threads), as the package index has them
+    wheels = tomllib.loads((REPO / "blender_manifest.toml").read_text())["wheels"]
+    assert wheels and {wheel.removeprefix("./") for wheel in wheels} <= names
 
 
 @pytest.mark.blender
@@ -149,6 +152,8 @@ def test_built_zip_installs_and_its_operators_run(bpy_module, tmp_path):
     assert Path(report["weights"]).is_relative_to(user_resources) and report["weights"].endswith(".npz")
     assert report["window"] > 0
     assert report["torch"] is False
+    # Blender installed the bundled wheel where it puts extensions' wheels
+    assert list(user_resources.glob("extensions/.local/lib/python3*/site-packages/threadpoolctl.py"))
 
 
 @pytest.mark.blender

@@ -25,7 +25,7 @@ from motionmae_core.model.checkpoint import load_model, save_checkpoint
 from motionmae_core.model.config import ATTENTION_KINDS, DECODERS, MODEL_SIZES, ModelConfig
 from motionmae_core.model.motionmae import FEATURES_PER_TOKEN, FeatureStatistics
 from motionmae_core.motion import bvh, engine
-from motionmae_core.runtime import layers, weights
+from motionmae_core.runtime import layers, network, weights
 from tests.model.test_model import make_skeleton
 
 # test-split clips (numbers divisible by 5) of several kinds of motion: 6 + 2 + 4 + 1 windows of 65 frames
@@ -214,6 +214,22 @@ def test_a_batch_fills_as_its_windows_one_by_one(real_windows, tmp_path):
         # float32 matrix products of other shapes round differently (more so with several BLAS threads)
         assert np.abs(alone[1][0] - together[1][index]).max() < 1e-5
         assert np.abs(alone[0][0] - together[0][index]).max() < 1e-3
+
+
+@pytest.mark.real_data
+def test_passes_side_by_side_fill_as_one_after_another(real_windows, monkeypatch):
+    """The passes of a batch run on a thread per core, each with a one-threaded BLAS; without
+    threadpoolctl (a Blender where the extension's wheel is missing) they run in turn, to the same values."""
+    assert network.threadpool_limits is not None  # a dependency, and a wheel of the extension
+    model = runtime.model_from_arrays(export.runtime_arrays(real_model(real_windows)))
+    known = known_masks(len(real_windows), real_windows.skeleton.num_joints)["keyframes"][:8]
+    root, quaternions = real_windows.root_positions[:8], real_windows.local_quaternions[:8]
+    monkeypatch.setattr(network, "_cores", lambda: 2)
+    side_by_side = model.complete(root, quaternions, known)
+    monkeypatch.setattr(network, "threadpool_limits", None)
+    in_turn = model.complete(root, quaternions, known)
+    assert np.abs(side_by_side[1] - in_turn[1]).max() < 1e-5
+    assert np.abs(side_by_side[0] - in_turn[0]).max() < 1e-3
 
 
 @pytest.mark.real_data
