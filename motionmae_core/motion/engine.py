@@ -165,7 +165,7 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fall
     guess_roots, guess_quaternions = take.roots, take.quaternions
     corrected_roots = guess_roots + root_step
     corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
-    evidence = _held_out_evidence(motion, known, refills, refill_corrections)
+    evidence = _held_out_evidence(motion, known, refills, refill_corrections, _prior_frames(model, motion))
     unknown = ~known.all(axis=1)
     root_weight, pose_weight = 1.0, 1.0
     if evidence is not None and unknown.any():
@@ -315,11 +315,16 @@ def _resample(root_positions: np.ndarray, local_quaternions: np.ndarray, frames:
 # the model's rate.
 SHORTEST_CORRECTED_GAP = 3
 # A held-out key tells about the model's fill only where leaving it out opens a real gap, in frames of the
-# model's rate; and where the model beats the first guess there, the weights lean towards it as if this many
-# more frames of held-out keys had agreed with it (on its own data it is far better than the first guess,
-# and a few held-out frames say little).
+# model's rate; and where the model beats the first guess there on a take of its own body, the weights lean
+# towards it as if this many more frames of held-out keys had agreed with it (on its own data it is far better
+# than the first guess, and a few held-out frames say little). On a body of other proportions (another rig)
+# nothing speaks for it but the take's held-out keys: there it is often no better than the guess (the rig
+# benchmark: with the prior, a 31-frame take of a stylised rig got 6.8x Bezier's error at keys every 5 frames).
 SHORTEST_HELD_OUT_GAP = 3
 PRIOR_HELD_OUT_FRAMES = 3.0
+# A take's body is the model's where no joint lies further than this share of the body's size from where
+# the model's skeleton puts it relative to its parent.
+SAME_BODY_TOLERANCE = 0.02
 # Held-out keys next to a kept one say little (both fills are close to it there): they count from this
 # many of the model's frames away from the nearest kept key.
 NEAREST_KEPT_KEY = 2
@@ -391,7 +396,14 @@ def held_out_evidence(
     key can be left out); a long take only in a few windows spread over it (:func:`evidence_spans`)."""
     refills = _held_out_refills(model, motion, known, scale)
     corrections = _corrections(model, [refill.plan for refill in refills], scale, progress)
-    return _held_out_evidence(motion, known, refills, corrections)
+    return _held_out_evidence(motion, known, refills, corrections, _prior_frames(model, motion))
+
+
+def _prior_frames(model: MotionModel, motion: Motion) -> float:
+    """PRIOR_HELD_OUT_FRAMES on a take of the model's own body, none on another (a rig of other proportions)."""
+    offsets, model_offsets = motion.skeleton.offsets, model.skeleton.offsets
+    distance = np.linalg.norm(offsets - model_offsets, axis=-1).max()
+    return PRIOR_HELD_OUT_FRAMES if distance <= SAME_BODY_TOLERANCE * _body_size(model.skeleton) else 0.0
 
 
 def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) -> list[_HeldOutRefill]:
@@ -411,7 +423,7 @@ def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) ->
     return refills
 
 
-def _held_out_evidence(motion: Motion, known: np.ndarray, refills, corrections) -> HeldOutEvidence | None:
+def _held_out_evidence(motion: Motion, known: np.ndarray, refills, corrections, prior_frames: float):
     if not refills:
         return None
     parts = [
@@ -421,8 +433,8 @@ def _held_out_evidence(motion: Motion, known: np.ndarray, refills, corrections) 
         np.concatenate(values) for values in zip(*parts, strict=True)
     )
     return HeldOutEvidence(
-        root_share=_least_squares_share(root_error, root_correction, len(distance)),
-        pose_share=_least_squares_share(pose_error, pose_correction, len(distance)),
+        root_share=_least_squares_share(root_error, root_correction, len(distance), prior_frames),
+        pose_share=_least_squares_share(pose_error, pose_correction, len(distance), prior_frames),
         root_guess_error=float(np.linalg.norm(root_error, axis=-1).mean()),
         pose_guess_error=float(np.linalg.norm(pose_error, axis=(-2, -1)).mean()),
         bounds_the_gaps=bool(np.median(distance) >= _gap_lengths(~known).max() / 2),
@@ -481,9 +493,9 @@ def _pose_distance(skeleton: Skeleton, a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(_pose(skeleton, a) - _pose(skeleton, b), axis=(-2, -1)).mean())
 
 
-def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: int) -> float:
+def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: int, prior_frames: float) -> float:
     """argmin over w in [0, 1] of |error - w correction|^2: the share of the correction that brings the
-    guess closest to the truth, drawn towards 1 as if PRIOR_HELD_OUT_FRAMES more frames had agreed with
+    guess closest to the truth, drawn towards 1 as if ``prior_frames`` more frames had agreed with
     it, unless the whole correction is clearly worse than none (CLEAR_LOSS, FRAMES_TO_TELL)."""
     power = float((correction * correction).sum())
     if power < 1e-12:
@@ -492,7 +504,7 @@ def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: 
     guess_loss = float((error * error).sum())
     model_loss = guess_loss - 2.0 * alignment + power  # |error - correction|^2
     clear_loss = num_frames >= FRAMES_TO_TELL and model_loss > CLEAR_LOSS * guess_loss
-    prior = 0.0 if clear_loss else PRIOR_HELD_OUT_FRAMES / num_frames * power
+    prior = 0.0 if clear_loss else prior_frames / num_frames * power
     return float(np.clip((alignment + prior) / (power + prior), 0.0, 1.0))
 
 

@@ -333,6 +333,22 @@ class Retarget:
         return self.joint_bones >= 0
 
     @cached_property
+    def body(self) -> Skeleton:
+        """The skeleton's joints with the rig's proportions, in skeleton units: a joint whose bone and whose
+        parent joint's bone both exist lies from its parent as the bones' heads do at rest, in the parent's
+        axes of the reference pose; the other joints keep the skeleton's offsets. Forward kinematics on it
+        with :func:`rig_to_model`'s rotations puts the joints about where the rig's bones are."""
+        heads = self.scale * self.rig.model_points(self.rig.rest_matrices[:, :3, 3])
+        parents = self.skeleton.parents
+        offsets = np.array(self.skeleton.offsets, dtype=np.float64)
+        for joint in range(1, self.skeleton.num_joints):
+            bone, parent_bone = self.joint_bones[joint], self.joint_bones[parents[joint]]
+            if bone >= 0 and parent_bone >= 0:
+                to_parent_axes = rotations.quaternion_invert(self.reference_pose[parents[joint]])
+                offsets[joint] = rotations.quaternion_apply(to_parent_axes, heads[bone] - heads[parent_bone])
+        return Skeleton(self.skeleton.names, parents, offsets)
+
+    @cached_property
     def parent_reference_pose(self) -> np.ndarray:
         """(J, 4) each joint's parent's rotation in the reference pose (the identity for the root)."""
         parents = self.reference_pose[np.maximum(self.skeleton.parents, 0)].copy()

@@ -102,7 +102,7 @@ def model_motion(take: RigTake) -> tuple[Motion, Motion]:
 
 
 def _motions(take: RigTake, bone_poses) -> tuple[Motion, Motion]:
-    skeleton = take.mapping.skeleton
+    skeleton = take.mapping.body  # the model's joints with the rig's proportions: what the animator sees
     return tuple(
         Motion(skeleton, *retarget.rig_to_model(take.mapping, *poses), take.frame_time, name=take.name)
         for poses in bone_poses

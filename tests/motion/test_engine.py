@@ -383,3 +383,18 @@ def test_held_out_evidence_costs_a_few_windows_however_long_the_take():
     engine.fill_motion(motion, every_kth_frame(3000, 4, 10), model, progress=calls.append)
     regular = (3000 - 65) // 32 + 2  # every half window and the last
     assert sum(calls) == regular + engine.EVIDENCE_WINDOWS
+
+
+def test_only_a_take_of_the_models_own_body_gets_the_prior(monkeypatch):
+    """What draws the model's share towards 1 (PRIOR_HELD_OUT_FRAMES) is what its own data earned: on a
+    body of other proportions (another rig's) only the take's held-out keys count."""
+    motion = make_motion(num_frames=170)
+    known = every_kth_frame(170, 4, 10)
+    model = ShiftingModel(motion.skeleton, step=(0.0, 0.05, 0.0))  # small beside the guess's misses: no clear loss
+    skeleton = motion.skeleton
+    other_body = Skeleton(skeleton.names, skeleton.parents, 1.5 * skeleton.offsets)
+    rig_take = Motion(other_body, motion.root_positions, motion.local_quaternions, motion.frame_time)
+    own_share = engine.held_out_evidence(model, motion, known, 1.0).root_share
+    other_share = engine.held_out_evidence(model, rig_take, known, 1.0).root_share
+    monkeypatch.setattr(engine, "PRIOR_HELD_OUT_FRAMES", 0.0)
+    assert other_share == engine.held_out_evidence(model, motion, known, 1.0).root_share < own_share

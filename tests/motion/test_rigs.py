@@ -287,16 +287,13 @@ def test_rig_to_model_follows_the_bones_global_rotations_and_inverts():
     np.testing.assert_allclose(root_locations, locations[:, 1], atol=1e-9)
 
 
-@pytest.mark.real_data
-def test_rest_alignment_recovers_the_rest_pose_of_a_rig_without_shoulder_and_toe_bones(model_skeleton):
-    """A rig in metres posed like the model in an A-pose (facing elsewhere), any bone axes, no shoulder and
-    toe bones: the feet point their tails at the toes, the arms hang straight from the chest."""
-    names, parents = model_skeleton.names, model_skeleton.parents
-    reference = rest_pose(model_skeleton, 30.0, 70.0)
+def _rig_without_shoulder_and_toe_bones(rig_body: Skeleton, reference: np.ndarray):
+    """A rig in metres of ``rig_body``'s proportions posed in ``reference`` (global rotations of its joints),
+    any bone axes, no shoulder and toe bones: the feet point their tails at the toes; and its bone map."""
+    names, parents = rig_body.names, rig_body.parents
     local = reference.copy()
     local[1:] = np.swapaxes(reference[parents[1:]], -1, -2) @ reference[1:]
-    smaller = Skeleton(names, parents, 0.8 * model_skeleton.offsets)
-    heads = forward_kinematics(local, np.zeros(3), smaller)[1] * 0.01 @ C.T
+    heads = forward_kinematics(local, np.zeros(3), rig_body)[1] * 0.01 @ C.T
     kept = [joint for joint, name in enumerate(names) if not name.startswith(("Shoulder", "Toes"))]
 
     def kept_parent(joint):
@@ -311,10 +308,42 @@ def test_rest_alignment_recovers_the_rest_pose_of_a_rig_without_shoulder_and_toe
     # tails at the next joint's head: only the feet's matter (at the toes), every other bone has a mapped child
     tails = np.array([heads[joint + 1] if joint + 1 < len(names) else heads[joint] + 0.01 for joint in kept])
     rig = retarget.Rig([names[joint] for joint in kept], [kept_parent(joint) for joint in kept], rest, tails)
-    joint_bones = [kept.index(joint) if joint in kept else -1 for joint in range(len(names))]
+    return rig, np.array([kept.index(joint) if joint in kept else -1 for joint in range(len(names))])
+
+
+@pytest.mark.real_data
+def test_rest_alignment_recovers_the_rest_pose_of_a_rig_without_shoulder_and_toe_bones(model_skeleton):
+    """The model's body at 0.8 its size in an A-pose (facing elsewhere): the arms hang straight from the chest."""
+    reference = rest_pose(model_skeleton, 30.0, 70.0)
+    smaller = Skeleton(model_skeleton.names, model_skeleton.parents, 0.8 * model_skeleton.offsets)
+    rig, joint_bones = _rig_without_shoulder_and_toe_bones(smaller, reference)
     aligned = retarget.align_rest_poses(rig, model_skeleton, joint_bones)
     assert angles_between(aligned.reference_pose, R.matrix_to_quaternion(reference)).max() < 1e-4
     assert aligned.scale == pytest.approx(100.0 / 0.8)
+    # the same proportions: the model's own body, up to the joints below a missing bone (also the model's)
+    np.testing.assert_allclose(aligned.body.offsets, model_skeleton.offsets, atol=1e-3)
+
+
+@pytest.mark.real_data
+def test_the_body_has_the_rigs_proportions_in_the_skeletons_units(model_skeleton):
+    """Legs a fifth longer and arms shorter than the model's: each joint of the retarget's body lies from
+    its parent as the rig's bones do, scaled by the hips' height to the skeleton's units; a joint whose parent
+    has no bone (the upper arms, below the shoulders) keeps the skeleton's offset."""
+    names = model_skeleton.names
+    proportions = np.array(
+        [1.2 if "Leg" in name or "Foot" in name else 0.7 if "Arm" in name else 1.0 for name in names]
+    )
+    rig_body = Skeleton(names, model_skeleton.parents, proportions[:, None] * model_skeleton.offsets)
+    rig, joint_bones = _rig_without_shoulder_and_toe_bones(rig_body, rest_pose(model_skeleton, 30.0, 70.0))
+    aligned = retarget.align_rest_poses(rig, model_skeleton, joint_bones)
+    parent_bones = joint_bones[np.maximum(model_skeleton.parents, 0)]
+    from_the_rig = (joint_bones >= 0) & (parent_bones >= 0)
+    from_the_rig[0] = False
+    expected = np.where(from_the_rig[:, None], 0.01 * aligned.scale * rig_body.offsets, model_skeleton.offsets)
+    # to within the rest alignment's best fit of the chest to its several bones (the neck, by 2 %)
+    misses = np.linalg.norm(aligned.body.offsets - expected, axis=-1)
+    assert np.all(misses <= 0.025 * np.linalg.norm(expected, axis=-1))
+    assert {names[joint] for joint in np.flatnonzero(~from_the_rig)} >= {"UpperArm_L", "UpperArm_R"}
 
 
 def test_a_bone_map_against_the_hierarchy_is_refused():
