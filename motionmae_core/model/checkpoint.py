@@ -164,3 +164,39 @@ def phase_model_from_checkpoint(checkpoint: dict, path) -> PeriodicAutoencoder:
 def load_model(path: str | os.PathLike) -> MotionMAE:
     """The trained network of a checkpoint, in eval mode on the CPU."""
     return model_from_checkpoint(load_checkpoint(path), path).eval()
+
+
+def average_checkpoints(first: str | os.PathLike, second: str | os.PathLike, share: float) -> dict:
+    """The checkpoint whose network weights are ``(1 - share) first + share second``: a weight-space
+    ensemble of two fine-tunings of one model (WiSE-FT, Wortsman et al. 2022), which keeps much of what the
+    second learned while staying close to the first where it is good. The two must share config, skeleton
+    and feature statistics, and the second must descend from the first (fine-tuned from it, ``--init``), or
+    the average of their weights means nothing; the rest (phase module, training record) is the second's."""
+    if not 0.0 <= share <= 1.0:
+        raise CheckpointError(f"the share of {second} must lie in [0, 1], not {share}")
+    base, tuned = load_checkpoint(first), load_checkpoint(second)
+    for part in ("config", "skeleton"):
+        if repr(base[part]) != repr(tuned[part]):
+            raise CheckpointError(f"{first} and {second} differ in {part}: their weights cannot be averaged")
+    if not all(
+        torch.equal(value, tuned["statistics"]["features"][name])
+        for name, value in base["statistics"]["features"].items()
+    ):
+        raise CheckpointError(f"{first} and {second} normalise their features differently: cannot be averaged")
+    if base["model"] is None or tuned["model"] is None:
+        raise CheckpointError(f"{first} and {second} must both hold model weights")
+    model = {
+        name: torch.lerp(value, tuned["model"][name], share) if value.is_floating_point() else tuned["model"][name]
+        for name, value in base["model"].items()
+    }
+    training = {
+        **tuned["training"],
+        "stage": "average",
+        "average": {"first": str(first), "second": str(second), "share": share},
+    }
+    return {**tuned, "model": model, "optimizer": None, "training": training}
+
+
+def save_average(first, second, share: float, target: str | os.PathLike) -> Path:
+    """:func:`average_checkpoints` written to ``target``."""
+    return _write(average_checkpoints(first, second, share), Path(target))

@@ -9,6 +9,7 @@ import click
 import torch
 import torch.distributed
 
+from ..model.checkpoint import CheckpointError, save_average
 from ..model.config import DECODERS, MODEL_SIZES
 from .data import H36M, TRAINING_DATASETS
 from .loop import STAGE_DEFAULTS, TrainingConfig
@@ -68,7 +69,7 @@ def _settings(stage: str, options: dict) -> TrainingConfig:
 
 @click.group("train")
 def train_commands():
-    """Train MotionMAE: the phase module (pae), then pretrain, then finetune."""
+    """Train MotionMAE: the phase module (pae), then pretrain, then finetune (and average two fine-tunings)."""
 
 
 @train_commands.command("pae")
@@ -126,6 +127,19 @@ def finetune_command(**options):
     _run_stage(finetune, settings=settings, **options)
 
 
+@train_commands.command("average")
+@click.argument("first", type=click.Path(exists=True, dir_okay=False))
+@click.argument("second", type=click.Path(exists=True, dir_okay=False))
+@click.option("--share", type=click.FloatRange(0.0, 1.0), required=True, help="SECOND's share of the weights.")
+@click.option("--out", "target", required=True, type=click.Path(dir_okay=False), help="The averaged checkpoint.")
+def average_command(first, second, share, target):
+    """Average the weights of FIRST and SECOND, a fine-tuning of FIRST (a weight-space ensemble)."""
+    try:
+        click.echo(save_average(first, second, share, target))
+    except CheckpointError as error:
+        raise click.ClickException(str(error)) from None
+
+
 def _run_stage(stage_function, **arguments) -> None:
     """Runs a stage for a command: a bad input is an error message, not a traceback."""
     try:
@@ -137,7 +151,7 @@ def _run_stage(stage_function, **arguments) -> None:
 
 
 def add_training_commands(group: click.Group) -> None:
-    """Adds ``train pae | pretrain | finetune`` to a click group (the project's ``motionmae``)."""
+    """Adds ``train pae | pretrain | finetune | average`` to a click group (the project's ``motionmae``)."""
     group.add_command(train_commands)
 
 

@@ -156,3 +156,36 @@ def test_saving_without_optimizer_keeps_the_model(tmp_path):
     released = load_model(target)
     for name, value in model.state_dict().items():
         assert torch.equal(released.state_dict()[name], value)
+
+
+def test_averaging_two_fine_tunings_mixes_their_weights_by_the_share(saved, tmp_path):
+    """``motionmae train average``: a weight-space ensemble of a model and a fine-tuning of it."""
+    from click.testing import CliRunner
+
+    from motionmae_core.training.commands import train_commands
+
+    path, model, phase_model = saved
+    tuned = make_model("K+P")[0]
+    tuned.load_state_dict(model.state_dict())
+    with torch.no_grad():
+        for parameter in tuned.parameters():
+            parameter.add_(0.1)
+    second = save_checkpoint(tmp_path / "tuned.pt", tuned.config, tuned.skeleton, {"stage": "finetune"}, tuned)
+    target = tmp_path / "average.pt"
+    result = CliRunner().invoke(
+        train_commands, ["average", str(path), str(second), "--share", "0.25", "--out", str(target)]
+    )
+    assert result.exit_code == 0, result.output
+    averaged = load_model(target)
+    for name, value in averaged.state_dict().items():
+        expected = 0.75 * model.state_dict()[name] + 0.25 * tuned.state_dict()[name]
+        torch.testing.assert_close(value, expected if value.is_floating_point() else tuned.state_dict()[name])
+    record = load_checkpoint(target)["training"]
+    assert record["stage"] == "average" and record["average"]["share"] == 0.25
+
+    other = make_model("K")[0]  # another decoder: another model, whose weights mean something else
+    third = save_checkpoint(tmp_path / "other.pt", other.config, other.skeleton, {"stage": "finetune"}, other)
+    result = CliRunner().invoke(
+        train_commands, ["average", str(path), str(third), "--share", "0.5", "--out", str(target)]
+    )
+    assert result.exit_code != 0 and "differ in config" in result.output
