@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 motionmae=${MOTIONMAE:-.venv/bin/motionmae}
-model=${1:-motionmae_core/weights/motionmae-small-bn2.pt}
+model=${1:-motionmae_core/weights/motionmae-small-bandai.pt}
 h36m_model=${2:-models/motionmae-small-h36m.pt}  # scripts/train_h36m.sh
 cache=$(../shared/data/unpack.sh)
 data=$cache/bandai-namco/Bandai-Namco-Research-Motiondataset-2/data

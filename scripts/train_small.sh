@@ -1,12 +1,18 @@
 #!/usr/bin/env bash
-# Trains the shipped `small` MotionMAE on the Bandai-Namco-2 train split, all three stages,
-# within a wall-clock budget (session 8's numbers in MODEL_CARD.md; the shipped weights then had
-# 80 and then 118 more minutes of fine-tuning, `train finetune --init ... --minutes 80 --lr 5e-4 --seed 1`
-# and `--minutes 118 --lr 5e-4 --seed 3`), then
-# exports the torch-free weights.   usage: scripts/train_small.sh DATA_DIR OUT_DIR
+# Trains the shipped `small` MotionMAE within wall-clock budgets (MODEL_CARD.md says what each stage
+# got when the shipped weights were made), then exports the torch-free weights:
+#  1. pae, pretrain and finetune on the Bandai-Namco-2 train split (session 8; the weights shipped until
+#     session 14 then had 80 and then 118 more minutes of fine-tuning, `train finetune --init ... --minutes 80
+#     --lr 5e-4 --seed 1` and `--minutes 118 --lr 5e-4 --seed 3`);
+#  2. that model fine-tuned on Bandai-Namco-2 and Bandai-Namco-1's train splits together (with the
+#     augmentations: mirroring, slowing down, in-place variants);
+#  3. the weight-space average of the two, 0.3 / 0.7: most of what 2 gains on unseen motion, little of
+#     what it loses on Bandai-Namco-2.
+#   usage: scripts/train_small.sh BN2_DATA_DIR BN1_DATA_DIR OUT_DIR
 set -euo pipefail
-data=${1:?usage: scripts/train_small.sh DATA_DIR OUT_DIR}
-out=${2:?usage: scripts/train_small.sh DATA_DIR OUT_DIR}
+data=${1:?usage: scripts/train_small.sh BN2_DATA_DIR BN1_DATA_DIR OUT_DIR}
+more_data=${2:?usage: scripts/train_small.sh BN2_DATA_DIR BN1_DATA_DIR OUT_DIR}
+out=${3:?usage: scripts/train_small.sh BN2_DATA_DIR BN1_DATA_DIR OUT_DIR}
 motionmae=${MOTIONMAE:-.venv/bin/motionmae}
 threads=${THREADS:-2}
 resume=$([ -f "$out/pae.pt" ] && echo --resume || true)
@@ -17,9 +23,11 @@ resume=$([ -f "$out/pretrain.pt" ] && echo --resume || true)
 resume=$([ -f "$out/finetune.pt" ] && echo --resume || true)
 "$motionmae" train finetune --data "$data" --out "$out" --init "$out/pretrain.pt" \
   --minutes "${FINETUNE_MINUTES:-65}" --threads "$threads" --seed 0 $resume
-# what ships: the checkpoint without its optimizer state, and the torch-free export of it
+resume=$([ -f "$out/bandai/finetune.pt" ] && echo --resume || true)
+"$motionmae" train finetune --data "$data" --data "$more_data" --out "$out/bandai" --init "$out/finetune.pt" \
+  --minutes "${GENERALISE_MINUTES:-140}" --lr 3e-4 --threads "$threads" --seed 7 $resume
+# what ships: the average (without optimizer state) and the torch-free export of it
 weights=${WEIGHTS_DIR:-motionmae_core/weights}
 mkdir -p "$weights"
-"${PYTHON:-.venv/bin/python}" -c "import sys; from motionmae_core.model.checkpoint import save_without_optimizer; \
-save_without_optimizer(sys.argv[1], sys.argv[2])" "$out/finetune.pt" "$weights/motionmae-small-bn2.pt"
-"$motionmae" export "$weights/motionmae-small-bn2.pt" "$weights/motionmae-small-bn2.npz"
+"$motionmae" train average "$out/finetune.pt" "$out/bandai/finetune.pt" --share 0.7 --out "$weights/motionmae-small-bandai.pt"
+"$motionmae" export "$weights/motionmae-small-bandai.pt" "$weights/motionmae-small-bandai.npz"
