@@ -147,13 +147,15 @@ class RuntimeModel:
                 root[part], rotation_6d[part], global_positions[part], known[part]
             )
 
-        passes = [slice(first, first + WINDOWS_PER_PASS) for first in range(0, batch, WINDOWS_PER_PASS)]
+        # enough passes for every core, where the batch has the windows for it
+        per_pass = max(1, min(WINDOWS_PER_PASS, batch // _cores()))
+        passes = [slice(first, first + per_pass) for first in range(0, batch, per_pass)]
         workers = min(len(passes), _cores())
         if workers > 1 and threadpool_limits is not None:
             # One pass per core, each with a one-threaded BLAS: a pass's matrix products are too small for a
             # threaded BLAS to gain anything, and numpy's elementwise steps (exponentials, divisions, layer
-            # norms) use one core each, so passes side by side keep every core busy (2 cores: 16 ms a
-            # window, against 24 one pass at a time with either BLAS)
+            # norms) use one core each, so passes side by side keep every core busy (2 cores: 12 ms a
+            # window at batch 32 and 20 at batch 2, against 22 and 28 one pass at a time)
             with threadpool_limits(limits=1, user_api="blas"), ThreadPoolExecutor(workers) as pool:
                 list(pool.map(reconstruct, passes))
         else:
