@@ -165,10 +165,14 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fall
     guess_roots, guess_quaternions = take.roots, take.quaternions
     corrected_roots = guess_roots + root_step
     corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
-    evidence = _held_out_evidence(motion, known, refills, refill_corrections, _prior_frames(model, motion))
+    prior_frames = _prior_frames(model, motion)
+    evidence = _held_out_evidence(motion, known, refills, refill_corrections, prior_frames)
     unknown = ~known.all(axis=1)
-    root_weight, pose_weight = 1.0, 1.0
-    if evidence is not None and unknown.any():
+    # the model's own body earned it some trust; on another, a few held-out keys are too few to tell that the
+    # model helps, and the take keeps its curves
+    too_few = not prior_frames and evidence is not None and evidence.frames < FRAMES_TO_TELL
+    root_weight = pose_weight = 0.0 if too_few else 1.0
+    if evidence is not None and unknown.any() and root_weight:
         pose_change = _pose_distance(motion.skeleton, guess_quaternions[unknown], corrected_quaternions[unknown])
         root_change = np.linalg.norm(root_step[unknown], axis=-1).mean()
         root_weight = evidence.root_weight(root_change)
@@ -362,6 +366,7 @@ class HeldOutEvidence:
     # (every other key of evenly spaced keys: twice that), so that the guess's error there bounds its error
     # anywhere in the take's own gaps
     bounds_the_gaps: bool
+    frames: int  # held-out keyed frames
 
     def root_weight(self, mean_change: float) -> float:
         return self._capped(self.root_share, self.root_guess_error, mean_change)
@@ -438,6 +443,7 @@ def _held_out_evidence(motion: Motion, known: np.ndarray, refills, corrections, 
         root_guess_error=float(np.linalg.norm(root_error, axis=-1).mean()),
         pose_guess_error=float(np.linalg.norm(pose_error, axis=(-2, -1)).mean()),
         bounds_the_gaps=bool(np.median(distance) >= _gap_lengths(~known).max() / 2),
+        frames=len(distance),
     )
 
 

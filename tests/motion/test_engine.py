@@ -398,3 +398,22 @@ def test_only_a_take_of_the_models_own_body_gets_the_prior(monkeypatch):
     other_share = engine.held_out_evidence(model, rig_take, known, 1.0).root_share
     monkeypatch.setattr(engine, "PRIOR_HELD_OUT_FRAMES", 0.0)
     assert other_share == engine.held_out_evidence(model, motion, known, 1.0).root_share < own_share
+
+
+def test_on_another_body_a_few_held_out_keys_leave_the_takes_curves():
+    """Three keys held out of a short take tell too little (FRAMES_TO_TELL) to trust the model on a body
+    that is not its own: the fill is the fallback, the curves the animator has; on the model's own body
+    the same evidence, drawn by the prior, keeps some of the model's correction."""
+    motion = make_motion(num_frames=61)
+    known = every_kth_frame(61, 4, 10)  # keys 0, 10, ..., 60: 10, 30 and 50 held out
+    model = ShiftingModel(motion.skeleton, step=(0.0, 0.05, 0.0))
+    fallback = Motion(motion.skeleton, motion.root_positions + [0.0, 0.0, 5.0], motion.local_quaternions, 1 / 30)
+    skeleton = motion.skeleton
+    other_body = Skeleton(skeleton.names, skeleton.parents, 1.5 * skeleton.offsets)
+    rig_take = Motion(other_body, motion.root_positions, motion.local_quaternions, motion.frame_time)
+    assert engine.held_out_evidence(model, rig_take, known, 1.0).frames == 3 < engine.FRAMES_TO_TELL
+    unknown = ~known[:, 0]
+    on_the_rig = engine.fill_motion(rig_take, known, model, fallback)
+    np.testing.assert_allclose(on_the_rig.root_positions[unknown], fallback.root_positions[unknown])
+    own = engine.fill_motion(motion, known, model, fallback)
+    assert not np.allclose(own.root_positions[unknown], fallback.root_positions[unknown])
