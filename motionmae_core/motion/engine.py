@@ -405,8 +405,9 @@ def held_out_evidence(
 
 
 def _prior_frames(model: MotionModel, motion: Motion) -> float:
-    """PRIOR_HELD_OUT_FRAMES on a take of the model's own body, none on another (a rig of other proportions)."""
-    offsets, model_offsets = motion.skeleton.offsets, model.skeleton.offsets
+    """PRIOR_HELD_OUT_FRAMES on a take of the model's own body, none on another (a rig of other proportions).
+    The root's offset places the body, not its proportions (Bandai-Namco's files differ in it by metres)."""
+    offsets, model_offsets = motion.skeleton.offsets[1:], model.skeleton.offsets[1:]
     distance = np.linalg.norm(offsets - model_offsets, axis=-1).max()
     return PRIOR_HELD_OUT_FRAMES if distance <= SAME_BODY_TOLERANCE * _body_size(model.skeleton) else 0.0
 

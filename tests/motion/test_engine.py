@@ -396,6 +396,13 @@ def test_only_a_take_of_the_models_own_body_gets_the_prior(monkeypatch):
     rig_take = Motion(other_body, motion.root_positions, motion.local_quaternions, motion.frame_time)
     own_share = engine.held_out_evidence(model, motion, known, 1.0).root_share
     other_share = engine.held_out_evidence(model, rig_take, known, 1.0).root_share
+    # the root's offset places the body (Bandai-Namco's files differ in it by metres): the same body
+    placed = skeleton.offsets.copy()
+    placed[0] += [0.0, 400.0, 0.0]
+    placed_take = Motion(
+        Skeleton(skeleton.names, skeleton.parents, placed), motion.root_positions, motion.local_quaternions
+    )
+    assert engine.held_out_evidence(model, placed_take, known, 1.0).root_share == own_share
     monkeypatch.setattr(engine, "PRIOR_HELD_OUT_FRAMES", 0.0)
     assert other_share == engine.held_out_evidence(model, motion, known, 1.0).root_share < own_share
 
