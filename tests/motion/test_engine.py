@@ -400,7 +400,10 @@ def test_only_a_take_of_the_models_own_body_gets_the_prior(monkeypatch):
     placed = skeleton.offsets.copy()
     placed[0] += [0.0, 400.0, 0.0]
     placed_take = Motion(
-        Skeleton(skeleton.names, skeleton.parents, placed), motion.root_positions, motion.local_quaternions
+        Skeleton(skeleton.names, skeleton.parents, placed),
+        motion.root_positions,
+        motion.local_quaternions,
+        motion.frame_time,
     )
     assert engine.held_out_evidence(model, placed_take, known, 1.0).root_share == own_share
     monkeypatch.setattr(engine, "PRIOR_HELD_OUT_FRAMES", 0.0)
