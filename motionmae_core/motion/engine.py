@@ -12,8 +12,10 @@ What the model changes in the guess is kept only as far as the take supports it:
 a take at another frame rate is filled at the model's (:func:`model_correction`),
 the root stays within the path its keys give (:func:`within_the_keys`), and the
 take is filled once more with every other key left out, to see whether the model
-beats the guess there (:func:`held_out_evidence`); where it does not, the result
-leans towards the caller's fallback (the curves an animator already has) or the guess.
+beats the guess there (:func:`held_out_evidence`, scored on the take's own skeleton,
+which may be a rig's proportions; on a body other than the model's the model gets
+no trust its own data earned it); where it does not, the result leans towards the
+caller's fallback (the curves an animator already has) or the guess.
 
 This module runs inside Blender, so it imports numpy only; a model is any
 object with ``window_length``, ``skeleton`` and
