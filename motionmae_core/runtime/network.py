@@ -3,8 +3,8 @@
 See :mod:`motionmae_core.model.motionmae` for what each step means; this
 module re-does it from the exported weights, in float32, with batched matrix
 products (the only Python loops run over the skeleton's joints in forward
-kinematics, over a few windows at a time, over the blocks, and over slices
-of the attention scores).
+kinematics, over a few windows at a time (a pass of them per core, side by
+side), over the blocks, and over slices of the attention scores).
 """
 
 from __future__ import annotations
