@@ -45,11 +45,15 @@ class FillReport:
     bones: int
     seconds: float
     predicted: bool = False
+    kept_curves: bool = False  # the model did no better than the take's curves on keys held out of it
 
     def message(self) -> str:
         if self.predicted:
             return f"Predicted {self.frames} frames on {self.bones} bones in {self.seconds:.2f} s"
-        return f"Filled {self.gaps} gaps, {self.frames} frames on {self.bones} bones in {self.seconds:.2f} s"
+        message = f"Filled {self.gaps} gaps, {self.frames} frames on {self.bones} bones in {self.seconds:.2f} s"
+        if self.kept_curves:
+            message += " with your own curves: the model did no better on keys held out of this take"
+        return message
 
 
 def method_name(model_path: str = "") -> str:
@@ -325,6 +329,7 @@ def fill_gaps(
         frames=int(filled.write.any(axis=1).sum()),
         bones=int(filled.write.any(axis=0).sum()),
         seconds=time.perf_counter() - start,
+        kept_curves=filled.kept_curves,
     )
 
 

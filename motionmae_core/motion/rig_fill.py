@@ -71,6 +71,8 @@ class RigFill:
     motion: Motion
     write: np.ndarray | None = None
     gaps: int = 0
+    # the model's fill leant all the way back to the take's own curves (it did no better on held-out keys)
+    kept_curves: bool = False
 
 
 def fill_gaps(take: RigTake, method, in_scope, writable_joints, key_step: int = 1, progress=None) -> RigFill:
@@ -124,6 +126,7 @@ def fill_rig(
     filled = engine.fill_motion(
         motion, known, method, curves if lean_on_curves else None, _counter(progress, motion, known, method)
     )
+    kept_curves = lean_on_curves and not isinstance(method, str) and _same_motion(filled, curves, ~known)
     pose_quaternions, root_locations = retarget.model_to_rig(
         take.mapping, filled.root_positions, filled.local_quaternions, *bone_poses[0]
     )
@@ -147,7 +150,14 @@ def fill_rig(
         )
         for column, joint in enumerate(joints):
             values[joint] = euler[:, column]
-    return RigFill(values, root_locations, filled)
+    return RigFill(values, root_locations, filled, kept_curves=kept_curves)
+
+
+def _same_motion(a: Motion, b: Motion, where: np.ndarray) -> bool:
+    """Whether two motions agree where ``where`` (T, J) is True (rotations up to their sign)."""
+    alignment = np.abs((a.local_quaternions * b.local_quaternions).sum(-1))[where]
+    roots = np.linalg.norm(a.root_positions - b.root_positions, axis=-1)[where[:, 0]]
+    return bool(np.all(alignment > 1.0 - 1e-9) and np.all(roots <= 1e-9 * (1.0 + np.abs(b.root_positions).max())))
 
 
 def _bone_poses(take: RigTake):

@@ -520,3 +520,20 @@ def test_partly_keyed_rotation_gets_keys_on_every_channel(addon, empty_blend):
     assert [len(curve.keyframe_points) for curve in curves] == [11, 9, 9]
     np.testing.assert_allclose([curve.evaluate(6) for curve in curves], [0.5, 0.0, 0.0], atol=1e-6)
     assert curves[1].group is not None and curves[1].group.name == "Bone"
+
+
+@pytest.mark.real_data
+def test_the_report_says_when_the_fill_kept_the_takes_curves(addon, empty_blend, clip_path):
+    """A model of another body (the clip's skeleton with legs a third longer) and five keys, two of them to
+    hold out: too few to trust that model on this rig, so Fill Gaps writes the take's own curves and the
+    report says so."""
+    from blender_addon import fill
+    from tests.motion.test_engine import ShiftingModel
+
+    own = bvh.read_bvh(clip_path).skeleton
+    legs = np.array([1.3 if "Leg" in name or "Foot" in name else 1.0 for name in own.names])[:, None]
+    model = ShiftingModel(skeleton.Skeleton(own.names, own.parents, legs * own.offsets), step=(0.0, 0.05, 0.0))
+    armature = import_clip(empty_blend, clip_path)
+    block(armature, [1, 11, 21, 31, 41])
+    report = fill.fill_gaps(armature, empty_blend.context.scene, method=model)
+    assert report.kept_curves and "with your own curves" in report.message()

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from motionmae_core.motion import engine, retarget, rig_fill, rotations
-from tests.motion.test_engine import EchoModel
+from motionmae_core.motion.skeleton import Skeleton
+from tests.motion.test_engine import EchoModel, ShiftingModel
 
 FRAMES = 31
 MODES = ("QUATERNION", "XYZ", "AXIS_ANGLE")  # a bone in each kind of Blender rotation mode
@@ -103,3 +104,19 @@ def test_a_continuation_keys_the_frames_after_the_last_key():
     np.testing.assert_array_equal(np.flatnonzero(filled.write[:, 0]), np.arange(25, 31))
     with pytest.raises(rig_fill.NothingToWrite):
         rig_fill.predict_continuation(take, "interpolation", 6, np.zeros(3, dtype=bool))
+
+
+def test_a_fill_that_keeps_the_takes_curves_says_so():
+    """A model of another body, on a take with two keys to hold out (FRAMES_TO_TELL): the fill writes the
+    take's own curves, and says so (the add-on's report); the model of the take's own body is trusted."""
+    take = make_take()
+    skeleton = take.mapping.skeleton
+    in_scope, writable = np.ones(FRAMES, dtype=bool), np.ones(3, dtype=bool)
+    other_body = Skeleton(skeleton.names, skeleton.parents, 1.5 * skeleton.offsets)
+    kept = rig_fill.fill_gaps(take, ShiftingModel(other_body, step=(0.0, 0.05, 0.0)), in_scope, writable)
+    assert kept.kept_curves
+    _, curves = rig_fill.model_motion(take)
+    np.testing.assert_allclose(kept.motion.root_positions, curves.root_positions, atol=1e-12)
+    trusted = rig_fill.fill_gaps(take, ShiftingModel(skeleton, step=(0.0, 0.05, 0.0)), in_scope, writable)
+    assert not trusted.kept_curves
+    assert not rig_fill.fill_gaps(take, "interpolation", in_scope, writable).kept_curves
