@@ -167,14 +167,10 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fall
     guess_roots, guess_quaternions = take.roots, take.quaternions
     corrected_roots = guess_roots + root_step
     corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
-    prior_frames = _prior_frames(model, motion)
-    evidence = _held_out_evidence(motion, known, refills, refill_corrections, prior_frames)
+    evidence = _held_out_evidence(motion, known, refills, refill_corrections, _prior_frames(model, motion))
     unknown = ~known.all(axis=1)
-    # the model's own body earned it some trust; on another, a few held-out keys are too few to tell that the
-    # model helps, and the take keeps its curves
-    too_few = not prior_frames and evidence is not None and evidence.frames < FRAMES_TO_TELL
-    root_weight = pose_weight = 0.0 if too_few else 1.0
-    if evidence is not None and unknown.any() and root_weight:
+    root_weight, pose_weight = 1.0, 1.0
+    if evidence is not None and unknown.any():
         pose_change = _pose_distance(motion.skeleton, guess_quaternions[unknown], corrected_quaternions[unknown])
         root_change = np.linalg.norm(root_step[unknown], axis=-1).mean()
         root_weight = evidence.root_weight(root_change)
@@ -505,7 +501,11 @@ def _pose_distance(skeleton: Skeleton, a: np.ndarray, b: np.ndarray) -> float:
 def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: int, prior_frames: float) -> float:
     """argmin over w in [0, 1] of |error - w correction|^2: the share of the correction that brings the
     guess closest to the truth, drawn towards 1 as if ``prior_frames`` more frames had agreed with
-    it, unless the whole correction is clearly worse than none (CLEAR_LOSS, FRAMES_TO_TELL)."""
+    it, unless the whole correction is clearly worse than none (CLEAR_LOSS, FRAMES_TO_TELL). Without a
+    prior (a body other than the model's own), fewer than FRAMES_TO_TELL frames are too few to tell that the
+    model helps: none of it, and the take keeps its curves."""
+    if not prior_frames and num_frames < FRAMES_TO_TELL:
+        return 0.0
     power = float((correction * correction).sum())
     if power < 1e-12:
         return 1.0

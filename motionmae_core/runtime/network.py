@@ -148,9 +148,10 @@ class RuntimeModel:
             )
 
         # enough passes for every core, where the batch has the windows for it
-        per_pass = max(1, min(WINDOWS_PER_PASS, batch // _cores()))
+        cores = _cores()
+        per_pass = max(1, min(WINDOWS_PER_PASS, batch // cores))
         passes = [slice(first, first + per_pass) for first in range(0, batch, per_pass)]
-        workers = min(len(passes), _cores())
+        workers = min(len(passes), cores)
         if workers > 1 and threadpool_limits is not None:
             # One pass per core, each with a one-threaded BLAS: a pass's matrix products are too small for a
             # threaded BLAS to gain anything, and numpy's elementwise steps (exponentials, divisions, layer
