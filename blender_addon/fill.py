@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bone_map, keys
+from . import bone_map, keys, rigify
 from .core import bone_names, engine, retarget, rig_fill, runtime
 
 SCOPES = ("ALL", "PREVIEW", "SELECTED")
@@ -91,6 +91,7 @@ class ArmatureMotion:
     rotations: list  # per joint, keys.Channels of the bone's rotation, or None
     root_location: keys.Channels
     take: rig_fill.RigTake
+    rigify: rigify.RigifyTake | None = None  # a Rigify rig's deform bones: the bones above are its FK controls
 
     @property
     def num_frames(self) -> int:
@@ -159,7 +160,12 @@ def _retarget(armature, fcurves, method):
         skeleton = bone_map.armature_skeleton(armature, fcurves)
         identity = np.tile([1.0, 0.0, 0.0, 0.0], (skeleton.num_joints, 1))
         return retarget.Retarget(rig, skeleton, [rig.index(name) for name in skeleton.names], identity)
-    skeleton = method.skeleton
+    return _align(armature, rig, method.skeleton, _joint_bones(armature, method.skeleton))
+
+
+def _joint_bones(armature, skeleton) -> list[str | None]:
+    """Per joint of the model's skeleton, the name of the bone that drives it, or None; refused without
+    bones for the model's core joints."""
     try:
         bones = bone_map.map_joints_to_bones(skeleton, armature)
     except bone_map.BoneMapError as error:
@@ -182,6 +188,10 @@ def _retarget(armature, fcurves, method):
             f"Only {mapped} of the model's {skeleton.num_joints} joints map to bones of '{armature.name}', "
             f"not the core joints {', '.join(missing)}: {help_text}"
         )
+    return bones
+
+
+def _align(armature, rig, skeleton, bones) -> retarget.Retarget:
     joint_bones = [rig.index(bone) if bone else -1 for bone in bones]
     try:
         return retarget.align_rest_poses(rig, skeleton, joint_bones)
@@ -199,6 +209,8 @@ def read_armature_motion(armature, scene, method="interpolation", extra_frames: 
     fcurves = keys.action_fcurves(armature)
     if fcurves is None:
         raise MotionMAEError(f"Action '{armature.animation_data.action.name}' has no keys for '{armature.name}'")
+    if not isinstance(method, str) and rigify.is_rigify_rig(armature):
+        return _read_rigify_motion(armature, scene, fcurves, method.skeleton, extra_frames)
     mapping = _retarget(armature, fcurves, method)
     rig = mapping.rig
     bones = [rig.names[bone] if bone >= 0 else None for bone in mapping.joint_bones]
@@ -248,6 +260,56 @@ def read_armature_motion(armature, scene, method="interpolation", extra_frames: 
     return ArmatureMotion(armature, first_frame, bones, rotations, root_location, take)
 
 
+def _read_rigify_motion(armature, scene, fcurves, skeleton, extra_frames: int) -> ArmatureMotion:
+    """:func:`read_armature_motion` on a Rigify rig: the deform bones' evaluated motion, keyed on every frame
+    where one of the armature's bones has a key; the bones read and written are the FK controls."""
+    bones = _joint_bones(armature, skeleton)
+    key_frames = [
+        keys.bone_channels(fcurves, pose_bone, keys.rotation_property(pose_bone)).keyed_frames()
+        for pose_bone in armature.pose.bones
+    ]
+    key_frames += [
+        keys.bone_channels(fcurves, pose_bone, "location").keyed_frames() for pose_bone in armature.pose.bones
+    ]
+    all_frames = np.unique(np.concatenate(key_frames))
+    if len(all_frames) < 2:
+        raise MotionMAEError(
+            f"'{armature.name}' has keys on {len(all_frames)} frame(s); at least two keyed frames are needed"
+        )
+    first_frame = int(all_frames[0])
+    frames = np.arange(first_frame, int(all_frames[-1]) + 1 + extra_frames)
+    try:
+        deform = rigify.read_take(armature, scene, bones, frames)
+    except rigify.RigifyError as error:
+        raise MotionMAEError(str(error)) from None
+    mapping = _align(armature, deform.deform, skeleton, deform.joint_bones)
+    mapped = mapping.mapped
+    keyed = np.zeros((len(frames), skeleton.num_joints), dtype=bool)
+    keyed[np.ix_(all_frames - first_frame, mapped)] = True
+
+    def pose(bone: int) -> rig_fill.BoneRotation:
+        return rig_fill.BoneRotation(rig_fill.QUATERNION, deform.quaternions[:, bone])
+
+    chains = sorted({bone for chain in mapping.chains for bone in chain})
+    take = rig_fill.RigTake(
+        mapping,
+        keyed,
+        mapped.copy(),
+        [pose(bone) if bone >= 0 else None for bone in mapping.joint_bones],
+        deform.locations[:, mapping.joint_bones[0]],
+        {bone: (pose(bone), deform.locations[:, bone]) for bone in chains},
+        frame_time=scene.render.fps_base / scene.render.fps,
+        name=armature.name,
+    )
+    controls = [armature.pose.bones[control] if control else None for control in deform.controls]
+    rotations = [
+        keys.bone_channels(fcurves, control, keys.rotation_property(control)) if control else None
+        for control in controls
+    ]
+    root_location = keys.bone_channels(fcurves, armature.pose.bones[rigify.ROOT_CONTROL], "location")
+    return ArmatureMotion(armature, first_frame, deform.controls, rotations, root_location, take, deform)
+
+
 def _scope_rows(data: ArmatureMotion, scope: str, scene) -> np.ndarray:
     """(T,) the frames the scope lets the fill write."""
     rows = np.ones(data.num_frames, dtype=bool)
@@ -290,8 +352,11 @@ def _fill(data: ArmatureMotion, operation, *arguments, progress: Progress | None
         ) from None
 
 
-def _write(data: ArmatureMotion, filled: rig_fill.RigFill, style: keys.KeyStyle) -> None:
+def _write(data: ArmatureMotion, filled: rig_fill.RigFill, style: keys.KeyStyle, scene) -> None:
     """Keys the filled values on the frames the fill says, leaving each joint's keyed frames as they were."""
+    if data.rigify is not None:
+        _write_rigify_controls(data, filled, style, scene)
+        return
     frames, write = data.first_frame + np.arange(data.num_frames), filled.write
     for joint, rotation in enumerate(data.rotations):
         rows = write[:, joint]
@@ -301,6 +366,32 @@ def _write(data: ArmatureMotion, filled: rig_fill.RigFill, style: keys.KeyStyle)
     if write[:, 0].any() and data.root_location.is_animated:
         keyed = frames[data.keyed[:, 0]]
         keys.insert_keys(data.root_location, frames[write[:, 0]], filled.root_locations[write[:, 0]], style, keyed)
+
+
+def _write_rigify_controls(data: ArmatureMotion, filled: rig_fill.RigFill, style: keys.KeyStyle, scene) -> None:
+    """:func:`_write` on a Rigify rig: the FK controls keyed so that the deform bones take the filled pose."""
+    deform, mapping, write = data.rigify, data.take.mapping, filled.write
+    quaternions, locations = deform.quaternions.copy(), deform.locations.copy()
+    for joint, values in enumerate(filled.rotations):
+        if values is not None:
+            quaternions[:, mapping.joint_bones[joint]] = values
+    locations[:, mapping.joint_bones[0]] = filled.root_locations
+    rows = write.any(axis=1)
+    frames = data.first_frame + np.arange(data.num_frames)
+    targets = retarget.basis_to_pose(deform.deform, quaternions[rows], locations[rows])
+    try:
+        rotations, root_locations = rigify.solve_controls(scene, deform, frames[rows], targets)
+    except rigify.RigifyError as error:
+        raise MotionMAEError(str(error)) from None
+    for joint, channels in enumerate(data.rotations):
+        if channels is not None and write[:, joint].any():
+            written = write[rows, joint]
+            keyed = frames[data.keyed[:, joint]]
+            keys.insert_keys(channels, frames[rows][written], rotations[joint][written], style, keyed)
+    if write[:, 0].any():
+        written = write[rows, 0]
+        keyed = frames[data.keyed[:, 0]]
+        keys.insert_keys(data.root_location, frames[rows][written], root_locations[written], style, keyed)
 
 
 def fill_gaps(
@@ -323,7 +414,7 @@ def fill_gaps(
         filled = _fill(data, rig_fill.fill_gaps, method, in_scope, writable, key_step, progress=progress)
     except rig_fill.NothingToWrite as error:
         raise MotionMAEError(f"No gaps to fill on '{armature.name}' ({scope.lower()} scope): {error}") from None
-    _write(data, filled, style)
+    _write(data, filled, style, scene)
     return FillReport(
         gaps=filled.gaps,
         frames=int(filled.write.any(axis=1).sum()),
@@ -355,7 +446,7 @@ def predict_continuation(
         filled = _fill(data, rig_fill.predict_continuation, method, num_frames, writable, key_step, progress=progress)
     except rig_fill.NothingToWrite:
         raise MotionMAEError(f"No keyed bones of '{armature.name}' to continue (check the bone selection)") from None
-    _write(data, filled, style)
+    _write(data, filled, style, scene)
     return FillReport(
         gaps=filled.gaps,
         frames=int(filled.write.any(axis=1).sum()),

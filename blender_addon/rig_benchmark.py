@@ -47,14 +47,17 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from . import bone_map, fill, keys, register, unregister
+from . import bone_map, fill, keys, register, rigify, unregister
+from .core import bvh, retarget
 
 DEFAULT_DATA = Path("/tmp/motionmae-data")
 RIGS_DEV = "rigs-dev"
 BANDAI_2 = Path("bandai-namco") / "Bandai-Namco-Research-Motiondataset-2" / "data"
 # test-split files (int(NNN) % 5 == 0): a walk, a wave and a run
 BANDAI_CLIPS = ("dataset-2_walk_normal_005", "dataset-2_wave-both-hands_normal_005", "dataset-2_run_normal_005")
-BANDAI_VARIANTS = ("imported", "fbx_like", "fps60", "in_place", "mixamo_names")
+BANDAI_VARIANTS = ("imported", "fbx_like", "fps60", "in_place", "mixamo_names", "rigify")
+# the bones holding each limb's IK-FK switch on the rig Rigify generates from its human metarig
+RIGIFY_LIMB_SWITCHES = ("upper_arm_parent.L", "upper_arm_parent.R", "thigh_parent.L", "thigh_parent.R")
 # a glTF file holds many clips: the ones benchmarked
 GLTF_ACTIONS = {"quaternius_cyberpunk_Character.glb": ("Walk",), "quaternius_KnightCharacter.glb": ("Walking",)}
 GLTF_FPS = 24  # glTF keys are in seconds; Quaternius clips are sampled at 24 Hz
@@ -317,13 +320,66 @@ def _mixamo_names(armature) -> None:
             bone.name = "mixamorig:" + MIXAMO_NAMES[bone.name]
 
 
-def make_variant(clip: Clip, armature, fcurves, first: int, last: int) -> None:
+def _rigify(source, clip: Clip, first: int, last: int):
+    """The clip carried onto the rig Rigify generates from its human metarig: the limbs in FK, the FK controls
+    keyed on every frame so that the deform bones turn as the mocap's joints do (the source armature and the
+    metarig deleted)."""
+    import addon_utils
+
+    addon_utils.enable("rigify", default_set=True)
+    scene = bpy.context.scene
+    with _quiet():
+        bpy.ops.object.armature_human_metarig_add()
+        metarig = bpy.context.active_object
+        bpy.ops.pose.rigify_generate()
+    armature = next(obj for obj in scene.objects if obj.type == "ARMATURE" and obj not in (metarig, source))
+    for switch in RIGIFY_LIMB_SWITCHES:
+        armature.pose.bones[switch]["IK_FK"] = 1.0
+    for obj in (source, metarig):
+        bpy.data.objects.remove(obj)
+    motion = bvh.read_bvh(clip.path)
+    frames = np.arange(first, last + 1)
+    bones = bone_map.map_joints_to_bones(motion.skeleton, armature)
+    take = rigify.read_take(armature, scene, bones, frames[:1])
+    deform = take.deform
+    mapping = retarget.align_rest_poses(
+        deform, motion.skeleton, [deform.index(bone) if bone else -1 for bone in take.joint_bones]
+    )
+    rows = frames - first  # the importer puts the file's first frame on the first key
+    quaternions = np.tile([1.0, 0.0, 0.0, 0.0], (len(frames), len(deform.names), 1))
+    locations = np.zeros((len(frames), len(deform.names), 3))
+    pose, root_locations = retarget.model_to_rig(
+        mapping, motion.root_positions[rows], motion.local_quaternions[rows], quaternions, locations
+    )
+    quaternions[:, mapping.joint_bones[mapping.mapped]] = pose[:, mapping.mapped]
+    locations[:, mapping.joint_bones[0]] = root_locations
+    rotations, torso_locations = rigify.solve_controls(
+        scene, take, frames, retarget.basis_to_pose(deform, quaternions, locations)
+    )
+    armature.animation_data_create()
+    pose_bones = armature.pose.bones
+    for row, frame in enumerate(frames):
+        for joint, control in enumerate(take.controls):
+            if control:
+                pose_bone = pose_bones[control]
+                setattr(pose_bone, keys.rotation_property(pose_bone), rotations[joint][row])
+                pose_bone.keyframe_insert(keys.rotation_property(pose_bone), frame=int(frame))
+        pose_bones[rigify.ROOT_CONTROL].location = torso_locations[row]
+        pose_bones[rigify.ROOT_CONTROL].keyframe_insert("location", frame=int(frame))
+    return armature
+
+
+def make_variant(clip: Clip, armature, fcurves, first: int, last: int):
+    """The armature the variant scores: ``armature`` changed in place, or the Rigify rig its motion drives."""
     if clip.variant == "fbx_like":
         _fbx_like(armature, fcurves)
     elif clip.variant == "in_place":
         _in_place(armature, fcurves, "Hips", first, last)
     elif clip.variant == "mixamo_names":
         _mixamo_names(armature)
+    elif clip.variant == "rigify":
+        return _rigify(armature, clip, first, last)
+    return armature
 
 
 # ---------------------------------------------------------------- scoring
@@ -424,7 +480,7 @@ def run_clip(clip: Clip, ks, fill_methods, model, limit_frames: int) -> tuple[li
     first, last = span
     flips = continuous_quaternion_keys(fcurves)
     key_every_frame(fcurves, first, last)
-    make_variant(clip, armature, keys.action_fcurves(armature), first, last)
+    armature = make_variant(clip, armature, keys.action_fcurves(armature), first, last)
     scene = bpy.context.scene
     fps = scene.render.fps / scene.render.fps_base
     rig = scored_rig(armature, model)

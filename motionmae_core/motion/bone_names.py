@@ -208,7 +208,7 @@ class _Tree:
         return path[1 : path.index(top)][::-1]
 
 
-def _deform_bones(names: Sequence[str], parents: Sequence[int]) -> tuple[list[int], list[int]]:
+def deform_bones(names: Sequence[str], parents: Sequence[int]) -> tuple[list[int], list[int]]:
     """Rigify's deform bones (``DEF-``) and, per one, the index (into that list) of the deform bone it
     hangs from: its nearest ancestor that is a deform bone or has one of its own name (``ORG-spine`` ->
     ``DEF-spine``), or -1."""
@@ -238,7 +238,7 @@ def _read_rig(names: Sequence[str], parents: Sequence[int]) -> tuple[dict[str, i
     """(:func:`body_parts`, the parents it read them with: the rig's own, or those of its deform bones;
     notes on limb bones left out for where they hang)."""
     parts, notes = _body_parts(names, _Tree(parents))
-    deform, deform_parents = _deform_bones(names, parents)
+    deform, deform_parents = deform_bones(names, parents)
     if deform:
         deform_parts, deform_notes = _body_parts([names[index] for index in deform], _Tree(deform_parents))
         if len(deform_parts) >= len(parts):

@@ -40,7 +40,7 @@ from functools import cached_property
 
 import numpy as np
 
-from . import rotations
+from . import bone_names, rotations
 from .skeleton import Skeleton, forward_kinematics, forward_kinematics_quaternion, global_to_local_quaternions
 
 # The BVH importer's default axis conversion (BVH forward -Z, up Y onto Blender's forward Y, up Z):
@@ -419,6 +419,80 @@ def model_to_rig(
     root = retarget.joint_bones[0]
     frames = retarget.rig.pose_frames(root, bone_quaternions, bone_locations)
     return pose, model_to_pose_root_locations(np.asarray(root_positions) / retarget.scale, frames)
+
+
+def deform_rig(rig: Rig, bones) -> Rig:
+    """The deform bones (Rigify's ``DEF-``) named in ``bones`` and the deform bones above them, as a rig of
+    their own in which each hangs from the deform bone it follows (:func:`.bone_names.deform_bones`): a
+    generated Rigify rig hangs them from mechanism bones (``DEF-thigh.L`` from ``ORG-spine``), so its own
+    hierarchy does not say which deform bone moves which."""
+    deform, deform_parents = bone_names.deform_bones(rig.names, rig.parents)
+    position = {bone: at for at, bone in enumerate(deform)}
+    wanted = set()
+    for name in bones:
+        if rig.index(name) not in position:
+            raise ValueError(f"bone '{name}' is not a deform bone")
+        at = position[rig.index(name)]
+        while at >= 0 and at not in wanted:
+            wanted.add(at)
+            at = deform_parents[at]
+
+    def depth(at: int) -> int:
+        return 0 if deform_parents[at] < 0 else 1 + depth(deform_parents[at])
+
+    order = sorted(wanted, key=lambda at: (depth(at), at))  # parents first
+    new_index = {at: index for index, at in enumerate(order)}
+    indices = [deform[at] for at in order]
+    return Rig(
+        names=[rig.names[bone] for bone in indices],
+        parents=[new_index[deform_parents[at]] if deform_parents[at] >= 0 else -1 for at in order],
+        rest_matrices=rig.rest_matrices[indices],
+        tails=rig.tails[indices],
+        world_matrix=rig.world_matrix,
+    )
+
+
+def _rigid(matrices: np.ndarray) -> np.ndarray:
+    """4x4 matrices with their rotation part's scale (a stretched bone's) taken out."""
+    rigid = np.array(matrices, dtype=np.float64)
+    axes = rigid[..., :3, :3] / np.linalg.norm(rigid[..., :3, :3], axis=-2, keepdims=True)
+    rigid[..., :3, :3] = rotations.quaternion_to_matrix(rotations.matrix_to_quaternion(axes))
+    return rigid
+
+
+def _pose_parent_frames(rig: Rig, parent_poses: np.ndarray) -> np.ndarray:
+    """(T, N, 4, 4) where each bone's basis applies: P_p B_p^-1 B_b below a parent posed P_p, B_b for a root."""
+    parents = rig.parents
+    frames = np.broadcast_to(rig.rest_matrices, parent_poses.shape).copy()
+    child = parents >= 0
+    rest = rig.rest_matrices
+    frames[:, child] = parent_poses[:, child] @ np.linalg.inv(rest[parents[child]]) @ rest[child]
+    return frames
+
+
+def pose_to_basis(rig: Rig, pose_matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Armature-space pose matrices (T, N, 4, 4) of the rig's bones, as Blender evaluates them
+    (``PoseBone.matrix``, constraints applied) -> the pose rotations (T, N, 4) and locations (T, N, 3) that
+    put bones without constraints there (P_b = P_p B_p^-1 B_b [L_b Q_b]); a stretched bone's scale is left out."""
+    poses = _rigid(pose_matrices)
+    parent_poses = poses[:, np.maximum(rig.parents, 0)]
+    basis = np.linalg.inv(_pose_parent_frames(rig, parent_poses)) @ poses
+    return rotations.matrix_to_quaternion(basis[..., :3, :3]), basis[..., :3, 3]
+
+
+def basis_to_pose(rig: Rig, quaternions: np.ndarray, locations: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`pose_to_basis`: pose rotations (T, N, 4) and locations (T, N, 3) -> armature-space
+    pose matrices (T, N, 4, 4), parents first."""
+    basis = np.zeros((*np.shape(locations)[:2], 4, 4))
+    basis[..., :3, :3] = rotations.quaternion_to_matrix(rotations.normalize_quaternion(np.asarray(quaternions)))
+    basis[..., :3, 3] = locations
+    basis[..., 3, 3] = 1.0
+    poses = np.empty_like(basis)
+    rest = rig.rest_matrices
+    for bone, parent in enumerate(rig.parents):
+        frame = rest[bone] if parent < 0 else poses[:, parent] @ np.linalg.inv(rest[parent]) @ rest[bone]
+        poses[:, bone] = frame @ basis[:, bone]
+    return poses
 
 
 def align_rest_poses(rig: Rig, skeleton: Skeleton, joint_bones: np.ndarray) -> Retarget:

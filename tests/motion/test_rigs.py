@@ -287,6 +287,36 @@ def test_rig_to_model_follows_the_bones_global_rotations_and_inverts():
     np.testing.assert_allclose(root_locations, locations[:, 1], atol=1e-9)
 
 
+def test_pose_matrices_and_basis_values_convert_both_ways_and_a_stretch_is_left_out():
+    rng = np.random.default_rng(8)
+    rig, _ = _chain_rig(rng)
+    quaternions = R.standardize_quaternion(R.normalize_quaternion(rng.normal(size=(7, 5, 4))))
+    locations = rng.normal(size=(7, 5, 3))
+    poses = retarget.basis_to_pose(rig, quaternions, locations)
+    np.testing.assert_allclose(rig.world_matrix @ poses, _posed_world_matrices(rig, quaternions, locations))
+
+    stretched = poses.copy()
+    stretched[..., :3, 1] *= 1.7  # Blender's Stretch To scales a bone along its Y axis
+    back_quaternions, back_locations = retarget.pose_to_basis(rig, stretched)
+    np.testing.assert_allclose(R.standardize_quaternion(back_quaternions), quaternions, atol=1e-9)
+    np.testing.assert_allclose(back_locations, locations, atol=1e-9)
+
+
+def test_a_deform_rig_hangs_each_deform_bone_from_the_one_it_follows():
+    # as Rigify generates them: DEF-thigh.L hangs from the mechanism bone ORG-spine, whose deform bone is DEF-spine
+    names = ["root", "DEF-spine", "DEF-spine.001", "torso", "ORG-spine", "DEF-thigh.L", "DEF-shin.L", "DEF-face"]
+    parents = [-1, 0, 1, 0, 3, 4, 5, 2]
+    rest = np.tile(np.eye(4), (len(names), 1, 1))
+    rest[:, :3, 3] = np.arange(len(names))[:, None]
+    rig = retarget.Rig(names, parents, rest, rest[:, :3, 3] + 1.0)
+    deform = retarget.deform_rig(rig, ["DEF-shin.L", "DEF-spine.001"])
+    assert deform.names == ("DEF-spine", "DEF-spine.001", "DEF-thigh.L", "DEF-shin.L")
+    assert deform.parents.tolist() == [-1, 0, 0, 2]
+    np.testing.assert_array_equal(deform.rest_matrices, rest[[1, 2, 5, 6]])
+    with pytest.raises(ValueError, match="'torso' is not a deform bone"):
+        retarget.deform_rig(rig, ["torso"])
+
+
 def _rig_without_shoulder_and_toe_bones(rig_body: Skeleton, reference: np.ndarray):
     """A rig in metres of ``rig_body``'s proportions posed in ``reference`` (global rotations of its joints),
     any bone axes, no shoulder and toe bones: the feet point their tails at the toes; and its bone map."""
