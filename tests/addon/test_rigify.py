@@ -1,0 +1,130 @@
+"""Fill Gaps and Predict Continuation on the rig Rigify generates, its FK controls keyed (issue 21).
+
+A Bandai-Namco-2 test clip is carried onto the generated rig's FK controls
+(the rig benchmark's ``rigify`` variant: the limbs in FK, a key on every
+frame so that the deform bones turn as the mocap's joints do); the
+animator's keys are every 10th of them. The fill must key the FK controls
+(the deform bones have no keys of their own), keep the animator's keys, and
+bring the deform bones closer to the mocap than Blender's own curves through
+the same keys; a limb left in IK is refused with nothing changed.
+"""
+
+import numpy as np
+import pytest
+
+from tests.addon.test_bone_map_blender import skip_where_blender_crashes_at_exit
+
+CLIP = "dataset-2_walk_normal_005"
+FRAMES = 121  # 13 keys: enough held out of the take for the model to show it does better (engine.FRAMES_TO_TELL)
+K = 10
+
+
+@pytest.fixture(scope="module")
+def rigify_take(addon, bpy_module, bandai_dir):
+    """(the generated rig keyed on every frame, its ground-truth action, the model, the frames, the scored
+    bones), made once: each test fills a thinned copy of the ground truth."""
+    skip_where_blender_crashes_at_exit(bpy_module, "Rigify")
+    from blender_addon import fill, keys, rig_benchmark
+
+    model = fill.resolve_method("")
+    if isinstance(model, str):
+        pytest.skip("this checkout ships no weights (motionmae_core/weights/*.npz)")
+    clip = rig_benchmark.Clip("walk", bandai_dir / f"{CLIP}.bvh", "rigify")
+    source = rig_benchmark.import_clip(clip)
+    first, last = rig_benchmark.key_span(keys.action_fcurves(source), FRAMES)
+    rig = rig_benchmark.make_variant(clip, source, keys.action_fcurves(source), first, last)
+    return rig, rig.animation_data.action, model, np.arange(first, last + 1), rig_benchmark.scored_rig(rig, model)
+
+
+@pytest.fixture(scope="module")
+def addon(bpy_module):
+    import blender_addon
+
+    blender_addon.register()
+    yield
+    blender_addon.unregister()
+
+
+def _control_keys(rig):
+    from blender_addon import keys
+
+    return {
+        (fcurve.data_path, fcurve.array_index): [tuple(point.co) for point in fcurve.keyframe_points]
+        for fcurve in keys.action_fcurves(rig)
+    }
+
+
+def _thinned(rig, truth, frames):
+    """The animator's keys: a copy of the ground truth keyed every K-th frame, assigned to the rig and posed."""
+    import bpy
+
+    from blender_addon import rig_benchmark
+
+    key_frames = rig_benchmark.animator_key_frames(int(frames[0]), int(frames[-1]), K)
+    action = rig_benchmark._thinned_copy(truth, rig, key_frames, "BEZIER")
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+    return action, np.isin(frames, key_frames)
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+@pytest.mark.slow
+def test_fill_gaps_keys_the_fk_controls_and_beats_blenders_curves(rigify_take, bpy_module):
+    from blender_addon import fill, rig_benchmark
+
+    rig, truth_action, model, frames, scored = rigify_take
+    assert scored.bones[0] == "DEF-spine" and len(scored.bones) == 21  # scored on the deform bones
+    truth = rig_benchmark.evaluate_pose(rig, truth_action, frames, scored)
+    action, keyed = _thinned(rig, truth_action, frames)
+    scored.hip_height = rig_benchmark.body_size(truth, scored)
+    bezier = rig_benchmark.evaluate_pose(rig, action, frames, scored)
+    before = _control_keys(rig)
+
+    report = fill.fill_gaps(rig, bpy_module.context.scene, method=model)
+    assert report.gaps == (FRAMES - 1) // K and report.bones == 21 and not report.kept_curves
+    after = _control_keys(rig)
+    assert {path for path, _ in after} == {path for path, _ in before}  # the same controls, no deform bone
+    for channel, points in before.items():
+        assert set(points) <= set(after[channel])  # every animator's key as it was
+        assert len(after[channel]) == FRAMES  # and a key on every frame between
+    filled = rig_benchmark.evaluate_pose(rig, action, frames, scored)
+    model_error = rig_benchmark.frame_errors(filled, truth, scored.hip_height)[~keyed].mean()
+    bezier_error = rig_benchmark.frame_errors(bezier, truth, scored.hip_height)[~keyed].mean()
+    assert model_error < 0.6 * bezier_error
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+@pytest.mark.slow
+def test_predict_continuation_keys_the_fk_controls_after_the_last_key(rigify_take, bpy_module):
+    from blender_addon import fill
+
+    rig, truth_action, model, frames, _ = rigify_take
+    _thinned(rig, truth_action, frames)
+    report = fill.predict_continuation(rig, bpy_module.context.scene, num_frames=8, method=model)
+    assert report.predicted and report.frames == 8 and report.bones == 21
+    last = max(frame for points in _control_keys(rig).values() for frame, _ in points)
+    assert last == frames[-1] + 8
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+@pytest.mark.slow
+def test_a_limb_in_ik_is_refused_and_nothing_changes(rigify_take, bpy_module):
+    from blender_addon import fill
+
+    rig, truth_action, model, frames, _ = rigify_take
+    rig.pose.bones["upper_arm_parent.L"]["IK_FK"] = 0.0  # the left arm follows its IK controls
+    try:
+        _thinned(rig, truth_action, frames)
+        before = _control_keys(rig)
+        poses = {bone.name: np.array(bone.matrix_basis) for bone in rig.pose.bones}
+        with pytest.raises(
+            fill.MotionMAEError, match=r"do not follow the FK controls .*upper_arm_fk\.L.*IK-FK at 1\.0"
+        ):
+            fill.fill_gaps(rig, bpy_module.context.scene, method=model)
+    finally:
+        rig.pose.bones["upper_arm_parent.L"]["IK_FK"] = 1.0
+    assert _control_keys(rig) == before
+    for bone in rig.pose.bones:
+        np.testing.assert_allclose(np.array(bone.matrix_basis), poses[bone.name], atol=1e-6)
