@@ -352,10 +352,18 @@ def _fill(data: ArmatureMotion, operation, *arguments, progress: Progress | None
         ) from None
 
 
-def _write(data: ArmatureMotion, filled: rig_fill.RigFill, style: keys.KeyStyle, scene) -> None:
+def _progress_halves(data: ArmatureMotion, progress: Progress | None) -> tuple[Progress | None, Progress | None]:
+    """Where keying takes a while too (a Rigify rig's controls, posed frame by frame), the fill tells the first
+    half of the progress and the keying the second; else the fill all of it."""
+    if progress is None or data.rigify is None:
+        return progress, None
+    return (lambda share: progress(share / 2)), (lambda share: progress(0.5 + share / 2))
+
+
+def _write(data: ArmatureMotion, filled: rig_fill.RigFill, style: keys.KeyStyle, scene, progress=None) -> None:
     """Keys the filled values on the frames the fill says, leaving each joint's keyed frames as they were."""
     if data.rigify is not None:
-        _write_rigify_controls(data, filled, style, scene)
+        _write_rigify_controls(data, filled, style, scene, progress)
         return
     frames, write = data.first_frame + np.arange(data.num_frames), filled.write
     for joint, rotation in enumerate(data.rotations):
@@ -368,7 +376,9 @@ def _write(data: ArmatureMotion, filled: rig_fill.RigFill, style: keys.KeyStyle,
         keys.insert_keys(data.root_location, frames[write[:, 0]], filled.root_locations[write[:, 0]], style, keyed)
 
 
-def _write_rigify_controls(data: ArmatureMotion, filled: rig_fill.RigFill, style: keys.KeyStyle, scene) -> None:
+def _write_rigify_controls(
+    data: ArmatureMotion, filled: rig_fill.RigFill, style: keys.KeyStyle, scene, progress
+) -> None:
     """:func:`_write` on a Rigify rig: the FK controls keyed so that the deform bones take the filled pose."""
     deform, mapping, write = data.rigify, data.take.mapping, filled.write
     quaternions, locations = deform.quaternions.copy(), deform.locations.copy()
@@ -380,7 +390,7 @@ def _write_rigify_controls(data: ArmatureMotion, filled: rig_fill.RigFill, style
     frames = data.first_frame + np.arange(data.num_frames)
     targets = retarget.basis_to_pose(deform.deform, quaternions[rows], locations[rows])
     try:
-        rotations, root_locations = rigify.solve_controls(scene, deform, frames[rows], targets)
+        rotations, root_locations = rigify.solve_controls(scene, deform, frames[rows], targets, progress)
     except rigify.RigifyError as error:
         raise MotionMAEError(str(error)) from None
     for joint, channels in enumerate(data.rotations):
@@ -410,11 +420,12 @@ def fill_gaps(
     start = time.perf_counter()
     data = read_armature_motion(armature, scene, method)
     in_scope, writable = _scope_rows(data, scope, scene), _bone_rows(data, selected_bones_only)
+    fill_progress, write_progress = _progress_halves(data, progress)
     try:
-        filled = _fill(data, rig_fill.fill_gaps, method, in_scope, writable, key_step, progress=progress)
+        filled = _fill(data, rig_fill.fill_gaps, method, in_scope, writable, key_step, progress=fill_progress)
     except rig_fill.NothingToWrite as error:
         raise MotionMAEError(f"No gaps to fill on '{armature.name}' ({scope.lower()} scope): {error}") from None
-    _write(data, filled, style, scene)
+    _write(data, filled, style, scene, write_progress)
     return FillReport(
         gaps=filled.gaps,
         frames=int(filled.write.any(axis=1).sum()),
@@ -442,11 +453,14 @@ def predict_continuation(
         raise MotionMAEError("Predict at least one frame")
     data = read_armature_motion(armature, scene, method, extra_frames=num_frames)
     writable = _bone_rows(data, selected_bones_only)
+    fill_progress, write_progress = _progress_halves(data, progress)
     try:
-        filled = _fill(data, rig_fill.predict_continuation, method, num_frames, writable, key_step, progress=progress)
+        filled = _fill(
+            data, rig_fill.predict_continuation, method, num_frames, writable, key_step, progress=fill_progress
+        )
     except rig_fill.NothingToWrite:
         raise MotionMAEError(f"No keyed bones of '{armature.name}' to continue (check the bone selection)") from None
-    _write(data, filled, style, scene)
+    _write(data, filled, style, scene, write_progress)
     return FillReport(
         gaps=filled.gaps,
         frames=int(filled.write.any(axis=1).sum()),

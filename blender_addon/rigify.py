@@ -216,11 +216,11 @@ def _rotation_values(pose_bone, reference) -> tuple[float, ...]:
     return tuple(basis.to_euler(mode, Euler(reference)))
 
 
-def solve_controls(scene, take: RigifyTake, frames, targets: np.ndarray):
+def solve_controls(scene, take: RigifyTake, frames, targets: np.ndarray, progress=None):
     """Poses the controls on each of ``frames`` so that the deform bones reach ``targets`` (F, N, 4, 4),
     armature-space poses of ``take.deform``'s bones; returns per joint its control's rotation values (F, C)
     in the control's mode (None without a control) and the root control's locations (F, 3), and leaves
-    the rig as it was."""
+    the rig as it was; ``progress`` is told the share of the frames done."""
     armature, deform = take.armature, take.deform
     pose_bones = armature.pose.bones
     joints = [joint for joint, control in enumerate(take.controls) if control]
@@ -257,6 +257,8 @@ def solve_controls(scene, take: RigifyTake, frames, targets: np.ndarray):
             for joint in joints:
                 values[joint].append(_rotation_values(pose_bones[take.controls[joint]], before[joint]))
             locations.append(tuple(pose_bones[ROOT_CONTROL].location))
+            if progress is not None:
+                progress((row + 1) / len(frames))
     finally:
         for name, basis in saved.items():
             pose_bones[name].matrix_basis = basis

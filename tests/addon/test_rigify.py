@@ -80,7 +80,9 @@ def test_fill_gaps_keys_the_fk_controls_and_beats_blenders_curves(rigify_take, b
     bezier = rig_benchmark.evaluate_pose(rig, action, frames, scored)
     before = _control_keys(rig)
 
-    report = fill.fill_gaps(rig, bpy_module.context.scene, method=model)
+    told = []
+    report = fill.fill_gaps(rig, bpy_module.context.scene, method=model, progress=told.append)
+    assert len(told) > 2 and told == sorted(told) and told[-1] == pytest.approx(1.0)  # the keying tells it too
     assert report.gaps == (FRAMES - 1) // K and report.bones == 21 and not report.kept_curves
     after = _control_keys(rig)
     assert {path for path, _ in after} == {path for path, _ in before}  # the same controls, no deform bone
