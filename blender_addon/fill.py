@@ -279,16 +279,16 @@ def _read_rigify_motion(armature, scene, fcurves, skeleton, extra_frames: int) -
     first_frame = int(all_frames[0])
     frames = np.arange(first_frame, int(all_frames[-1]) + 1 + extra_frames)
     try:
-        deform = rigify.read_take(armature, scene, bones, frames)
+        read = rigify.read_take(armature, scene, bones, frames)
     except rigify.RigifyError as error:
         raise MotionMAEError(str(error)) from None
-    mapping = _align(armature, deform.deform, skeleton, deform.joint_bones)
+    mapping = _align(armature, read.rig, skeleton, read.joint_bones)
     mapped = mapping.mapped
     keyed = np.zeros((len(frames), skeleton.num_joints), dtype=bool)
     keyed[np.ix_(all_frames - first_frame, mapped)] = True
 
     def pose(bone: int) -> rig_fill.BoneRotation:
-        return rig_fill.BoneRotation(rig_fill.QUATERNION, deform.quaternions[:, bone])
+        return rig_fill.BoneRotation(rig_fill.QUATERNION, read.quaternions[:, bone])
 
     chains = sorted({bone for chain in mapping.chains for bone in chain})
     take = rig_fill.RigTake(
@@ -296,18 +296,18 @@ def _read_rigify_motion(armature, scene, fcurves, skeleton, extra_frames: int) -
         keyed,
         mapped.copy(),
         [pose(bone) if bone >= 0 else None for bone in mapping.joint_bones],
-        deform.locations[:, mapping.joint_bones[0]],
-        {bone: (pose(bone), deform.locations[:, bone]) for bone in chains},
+        read.locations[:, mapping.joint_bones[0]],
+        {bone: (pose(bone), read.locations[:, bone]) for bone in chains},
         frame_time=scene.render.fps_base / scene.render.fps,
         name=armature.name,
     )
-    controls = [armature.pose.bones[control] if control else None for control in deform.controls]
+    controls = [armature.pose.bones[control] if control else None for control in read.controls]
     rotations = [
         keys.bone_channels(fcurves, control, keys.rotation_property(control)) if control else None
         for control in controls
     ]
     root_location = keys.bone_channels(fcurves, armature.pose.bones[rigify.ROOT_CONTROL], "location")
-    return ArmatureMotion(armature, first_frame, deform.controls, rotations, root_location, take, deform)
+    return ArmatureMotion(armature, first_frame, read.controls, rotations, root_location, take, read)
 
 
 def _scope_rows(data: ArmatureMotion, scope: str, scene) -> np.ndarray:
@@ -380,17 +380,17 @@ def _write_rigify_controls(
     data: ArmatureMotion, filled: rig_fill.RigFill, style: keys.KeyStyle, scene, progress
 ) -> None:
     """:func:`_write` on a Rigify rig: the FK controls keyed so that the deform bones take the filled pose."""
-    deform, mapping, write = data.rigify, data.take.mapping, filled.write
-    quaternions, locations = deform.quaternions.copy(), deform.locations.copy()
+    read, mapping, write = data.rigify, data.take.mapping, filled.write
+    quaternions, locations = read.quaternions.copy(), read.locations.copy()
     for joint, values in enumerate(filled.rotations):
         if values is not None:
             quaternions[:, mapping.joint_bones[joint]] = values
     locations[:, mapping.joint_bones[0]] = filled.root_locations
     rows = write.any(axis=1)
     frames = data.first_frame + np.arange(data.num_frames)
-    targets = retarget.basis_to_pose(deform.deform, quaternions[rows], locations[rows])
+    targets = retarget.basis_to_pose(read.rig, quaternions[rows], locations[rows])
     try:
-        rotations, root_locations = rigify.solve_controls(scene, deform, frames[rows], targets, progress)
+        rotations, root_locations = rigify.solve_controls(scene, read, frames[rows], targets, progress)
     except rigify.RigifyError as error:
         raise MotionMAEError(str(error)) from None
     for joint, channels in enumerate(data.rotations):

@@ -341,20 +341,20 @@ def _rigify(source, clip: Clip, first: int, last: int):
     frames = np.arange(first, last + 1)
     bones = bone_map.map_joints_to_bones(motion.skeleton, armature)
     take = rigify.read_take(armature, scene, bones, frames[:1])
-    deform = take.deform
+    followed = take.rig
     mapping = retarget.align_rest_poses(
-        deform, motion.skeleton, [deform.index(bone) if bone else -1 for bone in take.joint_bones]
+        followed, motion.skeleton, [followed.index(bone) if bone else -1 for bone in take.joint_bones]
     )
     rows = frames - first  # the importer puts the file's first frame on the first key
-    quaternions = np.tile([1.0, 0.0, 0.0, 0.0], (len(frames), len(deform.names), 1))
-    locations = np.zeros((len(frames), len(deform.names), 3))
+    quaternions = np.tile([1.0, 0.0, 0.0, 0.0], (len(frames), len(followed.names), 1))
+    locations = np.zeros((len(frames), len(followed.names), 3))
     pose, root_locations = retarget.model_to_rig(
         mapping, motion.root_positions[rows], motion.local_quaternions[rows], quaternions, locations
     )
     quaternions[:, mapping.joint_bones[mapping.mapped]] = pose[:, mapping.mapped]
     locations[:, mapping.joint_bones[0]] = root_locations
     rotations, torso_locations = rigify.solve_controls(
-        scene, take, frames, retarget.basis_to_pose(deform, quaternions, locations)
+        scene, take, frames, retarget.basis_to_pose(followed, quaternions, locations)
     )
     armature.animation_data_create()
     pose_bones = armature.pose.bones

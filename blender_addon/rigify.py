@@ -7,7 +7,9 @@ So the take is read from Blender's evaluation: on every frame of it
 (``scene.frame_set``) the deform bones' poses become the rotations and
 locations that would put bones without constraints there
 (:func:`retarget.pose_to_basis` on :func:`retarget.deform_rig`), a take like
-any other rig's, keyed where any bone of the armature has a key.
+any other rig's, keyed where any bone of the armature has a key. A limb bone
+split in twist segments is read on its original (``ORG-upper_arm.L``), which
+turns with its FK control twist and all, where the segments share the twist.
 
 Writing goes the other way. On each frame to key, the FK controls of
 :data:`FK_CONTROLS` are turned, those higher in the rig first, each by the
@@ -32,8 +34,8 @@ from . import keys
 from .bone_map import armature_rig
 from .core import retarget
 
-ROOT_CONTROL = "torso"
-ORIGINAL_PREFIX = "ORG-"  # moves the whole rig: the hips' location
+ROOT_CONTROL = "torso"  # moves the whole rig: the hips' location
+ORIGINAL_PREFIX = "ORG-"
 # per deform bone, by its name without "DEF-" and side: the FK control an animator turns it with
 FK_CONTROLS = {
     "spine": "spine_fk",  # the pelvis; Rigify's lower spine hangs down from the torso's pivot
@@ -84,14 +86,14 @@ class RigifyTake:
     the control that keys it (None without a bone)."""
 
     armature: object
-    deform: retarget.Rig
+    rig: retarget.Rig  # the bones read, each hanging from the one it follows
     quaternions: np.ndarray  # (T, N, 4) per frame, per bone
     locations: np.ndarray  # (T, N, 3)
     joint_bones: list[str | None]
     controls: list[str | None]
 
 
-def deform_poses(armature, scene, bones, frames) -> np.ndarray:
+def evaluated_poses(armature, scene, bones, frames) -> np.ndarray:
     """(len(frames), len(bones), 4, 4) the bones' armature-space poses as Blender evaluates them."""
     pose_bones = [armature.pose.bones[name] for name in bones]
     poses = np.empty((len(frames), len(bones), 4, 4))
@@ -143,7 +145,7 @@ def read_take(armature, scene, joint_bones: list[str | None], frames: np.ndarray
     mapped = [bone for bone in joint_bones if bone]
     rig = armature_rig(armature)
     try:
-        deform, standing = _followed_bones(rig, retarget.deform_rig(rig, mapped))
+        followed, standing = _followed_bones(rig, retarget.deform_rig(rig, mapped))
     except ValueError as error:
         raise RigifyError(f"Rigify rig '{armature.name}': {error}; map the model's joints to its DEF- bones") from None
     joint_bones = [standing[bone] if bone else None for bone in joint_bones]
@@ -154,8 +156,8 @@ def read_take(armature, scene, joint_bones: list[str | None], frames: np.ndarray
         missing.append(ROOT_CONTROL)
     if missing:
         raise RigifyError(f"Rigify rig '{armature.name}' has no FK control for {', '.join(missing)}")
-    quaternions, locations = retarget.pose_to_basis(deform, deform_poses(armature, scene, deform.names, frames))
-    return RigifyTake(armature, deform, quaternions, locations, list(joint_bones), controls)
+    quaternions, locations = retarget.pose_to_basis(followed, evaluated_poses(armature, scene, followed.names, frames))
+    return RigifyTake(armature, followed, quaternions, locations, list(joint_bones), controls)
 
 
 def _levels(armature, controls: list[str]) -> list[list[str]]:
@@ -218,10 +220,10 @@ def _rotation_values(pose_bone, reference) -> tuple[float, ...]:
 
 def solve_controls(scene, take: RigifyTake, frames, targets: np.ndarray, progress=None):
     """Poses the controls on each of ``frames`` so that the deform bones reach ``targets`` (F, N, 4, 4),
-    armature-space poses of ``take.deform``'s bones; returns per joint its control's rotation values (F, C)
+    armature-space poses of ``take.rig``'s bones; returns per joint its control's rotation values (F, C)
     in the control's mode (None without a control) and the root control's locations (F, 3), and leaves
     the rig as it was; ``progress`` is told the share of the frames done."""
-    armature, deform = take.armature, take.deform
+    armature, rig = take.armature, take.rig
     pose_bones = armature.pose.bones
     joints = [joint for joint, control in enumerate(take.controls) if control]
     follows = {take.controls[joint]: take.joint_bones[joint] for joint in joints}  # control -> its deform bone
@@ -236,7 +238,7 @@ def solve_controls(scene, take: RigifyTake, frames, targets: np.ndarray, progres
             scene.frame_set(int(frame))
             # each control's value before the turns (its curve's there): new values take its side, for continuity
             before = {joint: _rotation_value(pose_bones[take.controls[joint]]) for joint in joints}
-            target = dict(zip(deform.names, targets[row], strict=True))
+            target = dict(zip(rig.names, targets[row], strict=True))
             previous = np.full(len(follows), np.inf)
             for _ in range(SWEEPS):
                 for level in levels:

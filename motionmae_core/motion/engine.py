@@ -336,6 +336,9 @@ NEAREST_KEPT_KEY = 2
 # 3 held-out frames in a quarter of the windows it beats the guess on).
 CLEAR_LOSS = 1.5
 FRAMES_TO_TELL = 5
+# On another body, the share of the model's correction is taken this many standard errors below what the
+# held-out frames estimate: the take's own curves are what the animator has, and the model must show it beats them.
+SURE_ERRORS = 1.0
 # A change to the take larger than this times the first guess's error at the held-out keys is cut down to it.
 LARGEST_CHANGE = 2.0
 
@@ -499,11 +502,12 @@ def _pose_distance(skeleton: Skeleton, a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: int, prior_frames: float) -> float:
-    """argmin over w in [0, 1] of |error - w correction|^2: the share of the correction that brings the
-    guess closest to the truth, drawn towards 1 as if ``prior_frames`` more frames had agreed with
-    it, unless the whole correction is clearly worse than none (CLEAR_LOSS, FRAMES_TO_TELL). Without a
-    prior (a body other than the model's own), fewer than FRAMES_TO_TELL frames are too few to tell that the
-    model helps: none of it, and the take keeps its curves."""
+    """argmin over w in [0, 1] of |error - w correction|^2 over the held-out frames (the first axis): the
+    share of the correction that brings the guess closest to the truth, drawn towards 1 as if
+    ``prior_frames`` more frames had agreed with it, unless the whole correction is clearly worse than none
+    (CLEAR_LOSS, FRAMES_TO_TELL). Without a prior (a body other than the model's own) the share is what the
+    frames make sure of: SURE_ERRORS standard errors below the estimate (frames disagreeing with each other
+    say little), and none at all from fewer than FRAMES_TO_TELL frames; the take keeps its curves."""
     if not prior_frames and num_frames < FRAMES_TO_TELL:
         return 0.0
     power = float((correction * correction).sum())
@@ -513,8 +517,14 @@ def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: 
     guess_loss = float((error * error).sum())
     model_loss = guess_loss - 2.0 * alignment + power  # |error - correction|^2
     clear_loss = num_frames >= FRAMES_TO_TELL and model_loss > CLEAR_LOSS * guess_loss
-    prior = 0.0 if clear_loss else prior_frames / num_frames * power
-    return float(np.clip((alignment + prior) / (power + prior), 0.0, 1.0))
+    if prior_frames:
+        prior = 0.0 if clear_loss else prior_frames / num_frames * power
+        return float(np.clip((alignment + prior) / (power + prior), 0.0, 1.0))
+    share = alignment / power
+    # each frame's part in the estimate's error (the sandwich estimate, frames as the independent units)
+    per_frame = (correction * (error - share * correction)).reshape(len(error), -1).sum(axis=1)
+    standard_error = float(np.sqrt((per_frame * per_frame).sum())) / power
+    return float(np.clip(share - SURE_ERRORS * standard_error, 0.0, 1.0))
 
 
 def _gap_lengths(unknown: np.ndarray) -> np.ndarray:

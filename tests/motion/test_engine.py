@@ -427,3 +427,19 @@ def test_on_another_body_a_few_held_out_keys_leave_the_takes_curves():
     np.testing.assert_allclose(on_the_rig.root_positions[unknown], fallback.root_positions[unknown])
     own = engine.fill_motion(motion, known, model, fallback)
     assert not np.allclose(own.root_positions[unknown], fallback.root_positions[unknown])
+
+
+def test_on_another_body_the_share_is_what_the_held_out_frames_make_sure_of():
+    """Without the prior, the share of the model's correction is the least-squares estimate less a standard
+    error (SURE_ERRORS): held-out frames that agree with each other keep about all of it, the same mean
+    evidence scattered between frames that gain much and frames that lose keeps much less."""
+    rng = np.random.default_rng(3)
+    correction = rng.normal(size=(12, 21, 3))
+    consistent = 0.8 * correction + 0.01 * rng.normal(size=correction.shape)
+    scattered = correction * np.where(np.arange(12) % 2, 2.4, -0.8)[:, None, None]  # the same mean: 0.8
+    sure = engine._least_squares_share(consistent, correction, 12, 0.0)
+    unsure = engine._least_squares_share(scattered, correction, 12, 0.0)
+    assert 0.75 < sure < 0.8
+    assert unsure < 0.5 * sure
+    # the prior of the model's own body draws the same scattered evidence towards 1 instead
+    assert engine._least_squares_share(scattered, correction, 12, engine.PRIOR_HELD_OUT_FRAMES) > 0.8
