@@ -257,7 +257,10 @@ def solve_controls(scene, take: RigifyTake, frames, targets: np.ndarray, progres
                 if _degrees_off(pose_bones[bone], target[bone], twist=False) > FOLLOW_TOLERANCE
             )
             for joint in joints:
-                values[joint].append(_rotation_values(pose_bones[take.controls[joint]], before[joint]))
+                control = pose_bones[take.controls[joint]]
+                values[joint].append(_rotation_values(control, before[joint]))
+                # the same rotation, on the side just chosen: the next frame's turns start from it
+                setattr(control, keys.rotation_property(control), values[joint][-1])
             locations.append(tuple(pose_bones[ROOT_CONTROL].location))
             if progress is not None:
                 progress((row + 1) / len(frames))

@@ -54,6 +54,18 @@ def _control_keys(rig):
     }
 
 
+def _quaternion_keys_flip(rig) -> list[str]:
+    """The controls whose quaternion keys change sign from one key to the next (a curve through such keys
+    swings through a wrong rotation)."""
+    keyed = _control_keys(rig)
+    flipping = []
+    for path in {path for path, _ in keyed if path.endswith("rotation_quaternion")}:
+        values = np.array([[point[1] for point in keyed[(path, i)]] for i in range(4)]).T
+        if np.any((values[1:] * values[:-1]).sum(axis=1) < 0):
+            flipping.append(path)
+    return sorted(flipping)
+
+
 def _thinned(rig, truth, frames):
     """The animator's keys: a copy of the ground truth keyed every K-th frame, assigned to the rig and posed."""
     import bpy
@@ -75,6 +87,7 @@ def test_fill_gaps_keys_the_fk_controls_and_beats_blenders_curves(rigify_take, b
     rig, truth_action, model, frames, scored = rigify_take
     assert scored.bones[0] == "DEF-spine" and len(scored.bones) == 21  # scored on the deform bones
     truth = rig_benchmark.evaluate_pose(rig, truth_action, frames, scored)
+    assert _quaternion_keys_flip(rig) == []
     action, keyed = _thinned(rig, truth_action, frames)
     scored.hip_height = rig_benchmark.body_size(truth, scored)
     bezier = rig_benchmark.evaluate_pose(rig, action, frames, scored)
@@ -89,6 +102,7 @@ def test_fill_gaps_keys_the_fk_controls_and_beats_blenders_curves(rigify_take, b
     for channel, points in before.items():
         assert set(points) <= set(after[channel])  # every animator's key as it was
         assert len(after[channel]) == FRAMES  # and a key on every frame between
+    assert _quaternion_keys_flip(rig) == []
     filled = rig_benchmark.evaluate_pose(rig, action, frames, scored)
     model_error = rig_benchmark.frame_errors(filled, truth, scored.hip_height)[~keyed].mean()
     bezier_error = rig_benchmark.frame_errors(bezier, truth, scored.hip_height)[~keyed].mean()
