@@ -13,7 +13,7 @@ import pytest
 
 from motionmae_core.motion import bone_names
 from motionmae_core.motion.skeleton import Skeleton
-from tests.motion.test_bone_names import expected
+from tests.motion.test_bone_names import CONVENTIONS, expected
 
 JOINTS = bone_names.BANDAI_NAMCO_2_JOINTS
 MIXAMO_LIMBS = (
@@ -225,3 +225,39 @@ def test_a_deform_only_rigify_copy_gives_a_map_and_a_clear_message(addon, empty_
     message = r"^Only 1 of the model's 21 joints .* not the core joints Spine, UpperArm_L, "
     with pytest.raises(fill.MotionMAEError, match=message):
         fill.fill_gaps(copy, bpy.context.scene, method=method)
+
+
+# the naming conventions of tests/motion/test_bone_names.py with a bone for every joint, whose names a
+# Bandai-Namco take can be given (Rigify's are tested on the rigs Rigify makes, tests/addon/test_rigify.py;
+# a convention without a toe or a foot bone hangs its other bones differently, tested on its own hierarchy)
+RENAMED_CONVENTIONS = [
+    name for name, (_, bones) in CONVENTIONS.items() if not name.startswith("Rigify") and None not in bones.values()
+]
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+@pytest.mark.slow
+@pytest.mark.parametrize("convention", RENAMED_CONVENTIONS)
+def test_fill_gaps_and_predict_continuation_run_with_each_conventions_names(addon, empty_blend, bandai_dir, convention):
+    """A Bandai-Namco-2 walk, its bones renamed as the convention names them, keyed every 10th frame: the bone
+    map finds all 21 joints, and both operations key all 21 bones."""
+    import addon_utils
+
+    from blender_addon import fill, keys
+
+    addon_utils.enable("io_anim_bvh")
+    path = bandai_dir / "dataset-2_walk_normal_005.bvh"
+    empty_blend.ops.import_anim.bvh(filepath=str(path), rotate_mode="QUATERNION", update_scene_fps=True)
+    armature = empty_blend.context.object
+    bones = CONVENTIONS[convention][1]
+    for joint, bone in bones.items():
+        armature.data.bones[joint].name = bone
+    keys.keep_keys(keys.action_fcurves(armature), np.arange(1, 62, 10), keys.KeyStyle())
+    model = fill.resolve_method("")
+    if isinstance(model, str):
+        pytest.skip("this checkout ships no weights (motionmae_core/weights/*.npz)")
+    assert fill.read_armature_motion(armature, empty_blend.context.scene, model).bones == list(bones.values())
+    scene = empty_blend.context.scene
+    assert fill.fill_gaps(armature, scene, method=model).bones == 21
+    assert fill.predict_continuation(armature, scene, num_frames=10, method=model).bones == 21
