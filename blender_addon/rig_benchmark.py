@@ -47,6 +47,8 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from motionmae_core.evaluation import provenance
+
 from . import bone_map, fill, keys, register, rigify, unregister
 from .core import bvh, retarget
 
@@ -693,6 +695,7 @@ def main(argv: list[str] | None = None) -> int:
         rows, skipped = run(clips, ks, FILL_METHODS[args.method], args.limit_frames)
     finally:
         unregister()
+    print(f"bpy {bpy.app.version_string}; commit {provenance.git_commit()}; hardware: {provenance.hardware()}")
     print(format_table(rows))
     print()
     print(format_summary(summary(rows, ks)))
