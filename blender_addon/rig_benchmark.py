@@ -328,9 +328,9 @@ def _rigify(source, clip: Clip, first: int, last: int):
     metarig deleted)."""
     import addon_utils
 
-    addon_utils.enable("rigify", default_set=True)
     scene = bpy.context.scene
     with _quiet():
+        addon_utils.enable("rigify", default_set=True)
         bpy.ops.object.armature_human_metarig_add()
         metarig = bpy.context.active_object
         bpy.ops.pose.rigify_generate()
