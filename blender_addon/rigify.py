@@ -173,10 +173,10 @@ def _rotation(matrix) -> np.ndarray:
     return axes / np.linalg.norm(axes, axis=0)
 
 
-def _turn(armature, control: str, deform_bone: str, target: np.ndarray) -> None:
-    """Turns ``control`` (in armature space, about its head) by what ``deform_bone`` is off ``target``."""
+def _turn(armature, control: str, bone: str, target: np.ndarray) -> None:
+    """Turns ``control`` (in armature space, about its head) by what the bone it turns is off ``target``."""
     pose_bones = armature.pose.bones
-    turn = target[:3, :3] @ _rotation(pose_bones[deform_bone].matrix).T
+    turn = target[:3, :3] @ _rotation(pose_bones[bone].matrix).T
     matrix = np.array(pose_bones[control].matrix)
     matrix[:3, :3] = turn @ matrix[:3, :3]
     pose_bones[control].matrix = Matrix(matrix.tolist())
@@ -219,14 +219,14 @@ def _rotation_values(pose_bone, reference) -> tuple[float, ...]:
 
 
 def solve_controls(scene, take: RigifyTake, frames, targets: np.ndarray, progress=None):
-    """Poses the controls on each of ``frames`` so that the deform bones reach ``targets`` (F, N, 4, 4),
+    """Poses the controls on each of ``frames`` so that the bones they turn reach ``targets`` (F, N, 4, 4),
     armature-space poses of ``take.rig``'s bones; returns per joint its control's rotation values (F, C)
     in the control's mode (None without a control) and the root control's locations (F, 3), and leaves
     the rig as it was; ``progress`` is told the share of the frames done."""
     armature, rig = take.armature, take.rig
     pose_bones = armature.pose.bones
     joints = [joint for joint, control in enumerate(take.controls) if control]
-    follows = {take.controls[joint]: take.joint_bones[joint] for joint in joints}  # control -> its deform bone
+    follows = {take.controls[joint]: take.joint_bones[joint] for joint in joints}  # control -> the bone it turns
     levels = _levels(armature, list(follows))
     root_bone = take.joint_bones[0]
     saved = {name: pose_bones[name].matrix_basis.copy() for name in [ROOT_CONTROL, *follows]}
