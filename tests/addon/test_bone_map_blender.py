@@ -261,3 +261,35 @@ def test_fill_gaps_and_predict_continuation_run_with_each_conventions_names(addo
     scene = empty_blend.context.scene
     assert fill.fill_gaps(armature, scene, method=model).bones == 21
     assert fill.predict_continuation(armature, scene, num_frames=10, method=model).bones == 21
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+@pytest.mark.slow
+@pytest.mark.parametrize("filename", RIGS_DEV)
+def test_fill_gaps_and_predict_continuation_run_on_the_rigs_of_rigs_dev(addon, empty_blend, rigs_dev_dir, filename):
+    """Each third-party rig with motion, as its importer brings it in, keyed every 10th of its first 61 frames:
+    both operations key every bone of the bone map that the take animates."""
+    from blender_addon import fill, keys, rig_benchmark
+
+    path = rigs_dev_dir / filename
+    if not path.exists():
+        pytest.skip(f"{path} absent")
+    if path.suffix == ".glb":
+        skip_where_blender_crashes_at_exit(empty_blend, "the glTF importer")
+    armature = import_rig(empty_blend, path)
+    fcurves = keys.action_fcurves(armature)
+    span = rig_benchmark.key_span(fcurves, 61) if fcurves is not None else None
+    if span is None:
+        pytest.skip(f"{filename} has no motion")
+    keys.keep_keys(fcurves, rig_benchmark.animator_key_frames(*span, 10), keys.KeyStyle())
+    model = fill.resolve_method("")
+    if isinstance(model, str):
+        pytest.skip("this checkout ships no weights (motionmae_core/weights/*.npz)")
+    scene = empty_blend.context.scene
+    take = fill.read_armature_motion(armature, scene, model)
+    assert take.bones == list(RIGS_DEV[filename].values())
+    animated = int(take.animated.sum())  # a glTF clip may leave some bones without keys
+    assert animated >= 12
+    assert fill.fill_gaps(armature, scene, method=model).bones == animated
+    assert fill.predict_continuation(armature, scene, num_frames=10, method=model).bones == animated
