@@ -144,3 +144,26 @@ def test_a_limb_in_ik_is_refused_and_nothing_changes(rigify_take, bpy_module):
     assert _control_keys(rig) == before
     for bone in rig.pose.bones:
         np.testing.assert_allclose(np.array(bone.matrix_basis), poses[bone.name], atol=1e-6)
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+@pytest.mark.slow
+def test_a_bone_map_onto_controls_is_refused_with_what_to_map(rigify_take, bpy_module):
+    """The deform bones carry the motion the fill reads: a joint mapped by hand onto a control is refused,
+    saying to map the deform bones, with nothing keyed."""
+    from blender_addon import fill
+
+    rig, truth_action, model, frames, _ = rigify_take
+    _thinned(rig, truth_action, frames)
+    entry = rig.data.motionmae_bone_map.add()
+    entry.joint, entry.bone = "Hips", "torso"
+    try:
+        before = _control_keys(rig)
+        with pytest.raises(
+            fill.MotionMAEError, match=r"'torso' is not a deform bone; map the model's joints to its DEF"
+        ):
+            fill.fill_gaps(rig, bpy_module.context.scene, method=model)
+        assert _control_keys(rig) == before
+    finally:
+        rig.data.motionmae_bone_map.clear()
