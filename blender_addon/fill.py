@@ -264,14 +264,7 @@ def _read_rigify_motion(armature, scene, fcurves, skeleton, extra_frames: int) -
     """:func:`read_armature_motion` on a Rigify rig: the deform bones' evaluated motion, keyed on every frame
     where one of the armature's bones has a key; the bones read and written are the FK controls."""
     bones = _joint_bones(armature, skeleton)
-    key_frames = [
-        keys.bone_channels(fcurves, pose_bone, keys.rotation_property(pose_bone)).keyed_frames()
-        for pose_bone in armature.pose.bones
-    ]
-    key_frames += [
-        keys.bone_channels(fcurves, pose_bone, "location").keyed_frames() for pose_bone in armature.pose.bones
-    ]
-    all_frames = np.unique(np.concatenate(key_frames))
+    all_frames = keys.keyed_frames(fcurves, armature.pose.bones)
     if len(all_frames) < 2:
         raise MotionMAEError(
             f"'{armature.name}' has keys on {len(all_frames)} frame(s); at least two keyed frames are needed"

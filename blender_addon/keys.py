@@ -126,10 +126,7 @@ class Channels:
 
     def keyed_frames(self, selected_only: bool = False) -> np.ndarray:
         """Frames (sorted ints) where any component has a key; a key between frames counts for the nearest."""
-        frames = [_key_frames(fcurve, selected_only) for fcurve in self.fcurves if fcurve is not None]
-        if not frames:
-            return np.zeros(0, dtype=np.int64)
-        return np.unique(np.round(np.concatenate(frames))).astype(np.int64)
+        return _keyed_frames([fcurve for fcurve in self.fcurves if fcurve is not None], selected_only)
 
     def values(self, frames: np.ndarray) -> np.ndarray:
         """The keys' values (len(frames), components) at integer frames, without F-curve modifiers;
@@ -162,6 +159,14 @@ def _evaluate_keys(fcurve, frames: np.ndarray) -> list[float]:
             modifier.mute = False
 
 
+def _keyed_frames(fcurves, selected_only: bool) -> np.ndarray:
+    """Frames (sorted ints) where any of ``fcurves`` has a key, each at its nearest frame."""
+    frames = [_key_frames(fcurve, selected_only) for fcurve in fcurves]
+    if not frames:
+        return np.zeros(0, dtype=np.int64)
+    return np.unique(np.round(np.concatenate(frames))).astype(np.int64)
+
+
 def _key_frames(fcurve, selected_only: bool) -> np.ndarray:
     points = fcurve.keyframe_points
     coordinates = np.empty(2 * len(points))
@@ -178,6 +183,15 @@ def bone_channels(fcurves, pose_bone, property_name: str) -> Channels:
     data_path = pose_bone.path_from_id(property_name)
     size = len(REST_VALUES[property_name])
     return Channels(pose_bone, property_name, [fcurves.find(data_path, index=i) for i in range(size)], fcurves)
+
+
+def keyed_frames(fcurves, pose_bones) -> np.ndarray:
+    """Frames (sorted ints) where any of the bones has a key on its location or its rotation (in its rotation
+    mode), read in one pass over the F-curves."""
+    paths = {
+        pose_bone.path_from_id(name) for pose_bone in pose_bones for name in ("location", rotation_property(pose_bone))
+    }
+    return _keyed_frames([fcurve for fcurve in fcurves if fcurve.data_path in paths], selected_only=False)
 
 
 def bone_fcurves(fcurves, pose_bone) -> list:

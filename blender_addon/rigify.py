@@ -152,8 +152,6 @@ def read_take(armature, scene, joint_bones: list[str | None], frames: np.ndarray
     controls = [control_name(bone) if bone else None for bone in joint_bones]
     missing = [bone for bone, control in zip(joint_bones, controls, strict=True) if bone and control is None]
     missing += [control for control in controls if control and control not in armature.pose.bones]
-    if ROOT_CONTROL not in armature.pose.bones:
-        missing.append(ROOT_CONTROL)
     if missing:
         raise RigifyError(f"Rigify rig '{armature.name}' has no FK control for {', '.join(missing)}")
     quaternions, locations = retarget.pose_to_basis(followed, evaluated_poses(armature, scene, followed.names, frames))

@@ -514,10 +514,10 @@ def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: 
     if power < 1e-12:
         return 1.0
     alignment = float((error * correction).sum())
-    guess_loss = float((error * error).sum())
-    model_loss = guess_loss - 2.0 * alignment + power  # |error - correction|^2
-    clear_loss = num_frames >= FRAMES_TO_TELL and model_loss > CLEAR_LOSS * guess_loss
     if prior_frames:
+        guess_loss = float((error * error).sum())
+        model_loss = guess_loss - 2.0 * alignment + power  # |error - correction|^2
+        clear_loss = num_frames >= FRAMES_TO_TELL and model_loss > CLEAR_LOSS * guess_loss
         prior = 0.0 if clear_loss else prior_frames / num_frames * power
         return float(np.clip((alignment + prior) / (power + prior), 0.0, 1.0))
     share = alignment / power
