@@ -303,8 +303,9 @@ def speed_table(
         f"depth {config.depth}, heads {config.heads}, mlp x{config.mlp_ratio}; "
         f"{model.skeleton.num_joints} joints, {config.window_length}-frame windows",
         provenance_line(),
-        f"torch threads {threads}; numpy BLAS threads: {blas_threads} (OPENBLAS_NUM_THREADS / OMP_NUM_THREADS); "
-        f"medians, torch and runtime timed in turns",
+        f"torch threads {threads}; numpy BLAS threads: {blas_threads} (OPENBLAS_NUM_THREADS / OMP_NUM_THREADS) "
+        f"for the peak product, one a pass of windows in the runtime (a pass per core); medians, torch and "
+        f"runtime timed in turns",
         "",
         f"{'measure':<48}{'value':>12}",
         f"{'FLOPs per window (matrix products)':<48}{inference[1].flops / 1e6:>10.1f} M",

@@ -12,6 +12,7 @@ them, so that no step copies tokens into another order.
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 
@@ -23,6 +24,22 @@ ATTENTION_SCORES_PER_SLICE = 1 << 18
 # exponentials, in these bounds, says no exponential overflowed nor all underflowed (else the slice is redone)
 SOFTMAX_SUM_RANGE = (1e-30, 1e30)
 GELU_TANH_SCALE = math.sqrt(2.0 / math.pi)
+
+
+_scratch = threading.local()
+
+
+def scratch(name: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A float32 array of this shape, in memory this thread keeps between calls under ``name`` (as much as
+    the largest shape asked for so far), for a temporary that is large and made in every window. Allocated
+    and freed per window, such arrays leave the heap's top free, the C library gives it back to the system,
+    and the next window pays for it again in page faults (1,900 a window, a tenth of its time)."""
+    size = math.prod(shape)
+    buffers = _scratch.__dict__.setdefault("buffers", {})
+    buffer = buffers.get(name)
+    if buffer is None or buffer.size < size:
+        buffer = buffers[name] = np.empty(size, dtype=np.float32)
+    return buffer[:size].reshape(shape)
 
 
 def erf(x: np.ndarray) -> np.ndarray:
@@ -166,10 +183,12 @@ class Attention:
 
 def _attend(query, key_transposed, value_and_ones, out) -> None:
     """softmax(query key^T) value into ``out``; ``value_and_ones`` ends in a column of ones."""
-    scores = query @ key_transposed
+    scores = scratch("scores", (*query.shape[:-1], key_transposed.shape[-1]))
+    weighted = scratch("weighted", (*query.shape[:-1], value_and_ones.shape[-1]))
+    np.matmul(query, key_transposed, out=scores)
     with np.errstate(over="ignore", invalid="ignore"):  # what overflows is redone below
         np.exp(scores, out=scores)
-        weighted = scores @ value_and_ones
+        np.matmul(scores, value_and_ones, out=weighted)
     sums = weighted[..., -1:]
     low, high = SOFTMAX_SUM_RANGE
     if not (sums.min() > low and sums.max() < high):  # NaN fails too

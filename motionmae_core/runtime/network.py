@@ -9,15 +9,17 @@ side), over the blocks, and over slices of the attention scores).
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 try:
-    from threadpoolctl import threadpool_limits
-except ImportError:  # the extension bundles it; without it the passes run one after another
-    threadpool_limits = None
+    from threadpoolctl import ThreadpoolController
+except ImportError:  # the extension bundles it; without it the BLAS keeps its threads and passes run in turn
+    ThreadpoolController = None
 
 from ..motion import rotations
 from ..motion.skeleton import forward_kinematics
@@ -33,6 +35,26 @@ WINDOWS_PER_PASS = 2
 
 def _cores() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+@functools.cache
+def _blas_controller() -> ThreadpoolController:
+    """What sets the BLAS's threads, found once (finding its libraries takes a tenth of a millisecond)."""
+    return ThreadpoolController()
+
+
+@functools.cache
+def _worker_threads(workers: int) -> ThreadPoolExecutor:
+    """Threads kept for the process: each keeps its scratch memory (:func:`.layers.scratch`) between calls."""
+    return ThreadPoolExecutor(workers, thread_name_prefix="motionmae-runtime")
+
+
+def _one_threaded_blas():
+    """A one-threaded BLAS for the duration: the network's matrix products are too small for a threaded BLAS
+    to gain anything (one window: 21 ms one-threaded, 24 with 2 threads, on 2 cores)."""
+    if ThreadpoolController is None:
+        return contextlib.nullcontext()
+    return _blas_controller().limit(limits=1, user_api="blas")
 
 
 class SpaceTimeBlock:
@@ -151,17 +173,16 @@ class RuntimeModel:
         cores = _cores()
         per_pass = max(1, min(WINDOWS_PER_PASS, batch // cores))
         passes = [slice(first, first + per_pass) for first in range(0, batch, per_pass)]
-        workers = min(len(passes), cores)
-        if workers > 1 and threadpool_limits is not None:
-            # One pass per core, each with a one-threaded BLAS: a pass's matrix products are too small for a
-            # threaded BLAS to gain anything, and numpy's elementwise steps (exponentials, divisions, layer
-            # norms) use one core each, so passes side by side keep every core busy (2 cores: 12 ms a
-            # window at batch 32 and 20 at batch 2, against 22 and 28 one pass at a time)
-            with threadpool_limits(limits=1, user_api="blas"), ThreadPoolExecutor(workers) as pool:
-                list(pool.map(reconstruct, passes))
-        else:
-            for part in passes:
-                reconstruct(part)
+        workers = min(len(passes), cores) if ThreadpoolController is not None else 1
+        with _one_threaded_blas():
+            if workers > 1:
+                # One pass per core, each with the one-threaded BLAS: numpy's elementwise steps (exponentials,
+                # divisions, layer norms) use one core each, so passes side by side keep every core busy
+                # (2 cores: 12 ms a window at batch 32 and 20 at batch 2, against 22 and 28 one pass at a time)
+                list(_worker_threads(workers).map(reconstruct, passes))
+            else:
+                for part in passes:
+                    reconstruct(part)
 
         filled = rotations.rotation_6d_to_quaternion(completed_6d)
         # the hemisphere of the value given there (an engine's first guess), for continuous keys

@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 
 import click
 import numpy as np
@@ -216,17 +217,40 @@ def test_a_batch_fills_as_its_windows_one_by_one(real_windows, tmp_path):
         assert np.abs(alone[0][0] - together[0][index]).max() < 1e-3
 
 
+def test_scratch_memory_is_kept_per_thread_and_grows_to_the_largest_shape():
+    first = layers.scratch("test", (2, 3))
+    first[:] = 1.0
+    assert layers.scratch("test", (3, 2)).base is first.base  # the same memory, another shape
+    larger = layers.scratch("test", (4, 5))
+    assert larger.shape == (4, 5) and larger.dtype == np.float32 and larger.base is not first.base
+    assert layers.scratch("test", (2, 3)).base is larger.base
+    with ThreadPoolExecutor(1) as pool:
+        assert pool.submit(layers.scratch, "test", (2, 3)).result().base is not larger.base
+
+
+@pytest.mark.real_data
+def test_windows_fill_the_same_whatever_came_before(real_windows):
+    """Scratch memory kept between calls (layers.scratch) carries nothing from one call into the next."""
+    model = runtime.model_from_arrays(export.runtime_arrays(real_model(real_windows)))
+    known = known_masks(len(real_windows), real_windows.skeleton.num_joints)["keyframes"][:3]
+    root, quaternions = real_windows.root_positions[:3], real_windows.local_quaternions[:3]
+    first = model.complete(root[:1], quaternions[:1], known[:1])
+    model.complete(root[1:3, :40], quaternions[1:3, :40], known[1:3, :40])
+    again = model.complete(root[:1], quaternions[:1], known[:1])
+    assert np.array_equal(first[0], again[0]) and np.array_equal(first[1], again[1])
+
+
 @pytest.mark.real_data
 def test_passes_side_by_side_fill_as_one_after_another(real_windows, monkeypatch):
     """The passes of a batch run on a thread per core, each with a one-threaded BLAS; without
     threadpoolctl (a Blender where the extension's wheel is missing) they run in turn, to the same values."""
-    assert network.threadpool_limits is not None  # a dependency, and a wheel of the extension
+    assert network.ThreadpoolController is not None  # a dependency, and a wheel of the extension
     model = runtime.model_from_arrays(export.runtime_arrays(real_model(real_windows)))
     known = known_masks(len(real_windows), real_windows.skeleton.num_joints)["keyframes"][:8]
     root, quaternions = real_windows.root_positions[:8], real_windows.local_quaternions[:8]
     monkeypatch.setattr(network, "_cores", lambda: 2)
     side_by_side = model.complete(root, quaternions, known)
-    monkeypatch.setattr(network, "threadpool_limits", None)
+    monkeypatch.setattr(network, "ThreadpoolController", None)
     in_turn = model.complete(root, quaternions, known)
     assert np.abs(side_by_side[1] - in_turn[1]).max() < 1e-5
     assert np.abs(side_by_side[0] - in_turn[0]).max() < 1e-3
