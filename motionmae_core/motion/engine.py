@@ -163,11 +163,18 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fall
     plan = _plan_windows(model, take, scale)
     refills = _held_out_refills(model, motion, known, scale)
     plans = [plan] + [refill.plan for refill in refills]
-    (root_step, turns), *refill_corrections = _corrections(model, plans, scale, progress)
+    corrections = _corrections(model, plans, scale, progress)
+    prior_frames = _prior_frames(model, motion)
+    if not prior_frames:  # another body
+        corrections = [
+            ramped_from_the_keys(*change, planned.take.known, scale)
+            for change, planned in zip(corrections, plans, strict=True)
+        ]
+    (root_step, turns), *refill_corrections = corrections
     guess_roots, guess_quaternions = take.roots, take.quaternions
     corrected_roots = guess_roots + root_step
     corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
-    evidence = _held_out_evidence(motion, known, refills, refill_corrections, _prior_frames(model, motion))
+    evidence = _held_out_evidence(motion, known, refills, refill_corrections, prior_frames)
     unknown = ~known.all(axis=1)
     root_weight, pose_weight = 1.0, 1.0
     if evidence is not None and unknown.any():
@@ -224,6 +231,26 @@ def _change_to_the_guess(plan: _WindowPlan, filled, scale: float, skeleton: Skel
         step = np.where(unchanged[:, :1], 0.0, step)
         turn = np.where(unchanged[..., None], [1.0, 0.0, 0.0, 0.0], turn)
     return within_the_keys(step, turn, take.roots, take.quaternions, take.known, skeleton)
+
+
+# On a body not the model's own, a correction grows from nothing at each of a joint's keys over this many
+# frames of the model's rate: there the model often disagrees with the frames right next to a key, and the
+# take would jump onto the key in one frame (a dance of another rig keyed every 20 frames: the hips jumped
+# 0.20 hip heights in a frame onto a key, 3.1x the mocap's fastest move; eased in, 1.98x). On its own body the
+# model's corrections next to a key are what it learned, and easing them costs 14 % of BN2-KEYS' L2P at k = 5.
+KEY_RAMP_FRAMES = 2.0
+
+
+def ramped_from_the_keys(step, turn, known, scale: float = 1.0):
+    """The root's step (T, 3) and each joint's turn (T, J, 4) scaled, per joint, by its distance in frames
+    from its nearest key over KEY_RAMP_FRAMES (of the model's rate, ``scale`` frames of the take's), up to 1."""
+    previous, following = baselines._previous_and_next_keys(known)
+    frame = np.arange(len(known))[:, None]
+    after_previous = np.where(previous >= 0, frame - previous, np.inf)
+    before_following = np.where(following < len(known), following - frame, np.inf)
+    ramp = np.minimum(1.0, np.minimum(after_previous, before_following) / (KEY_RAMP_FRAMES * scale))
+    turn = rotations.axis_angle_to_quaternion(rotations.quaternion_to_axis_angle(turn) * ramp[..., None])
+    return step * ramp[:, :1], turn
 
 
 # The model may move the root off the keys' path by at most what the root moves between the keys around a

@@ -323,6 +323,49 @@ def test_the_models_change_stays_within_what_the_keys_move_by():
     np.testing.assert_allclose(free_step[51:], step[51:])
 
 
+def test_a_correction_grows_from_nothing_at_each_of_a_joints_keys():
+    """Where the model disagrees with a key, the take eases onto the key instead of jumping onto it."""
+    known = np.zeros((12, 2), dtype=bool)
+    known[[0, 10], 0] = True  # the root keyed at 0 and 10, the other joint at 0 and 4 only
+    known[[0, 4], 1] = True
+    step = np.ones((12, 3))
+    turn = np.tile(rotations.axis_angle_to_quaternion(np.array([0.0, 0.0, 0.4])), (12, 2, 1))
+    ramped_step, ramped_turn = engine.ramped_from_the_keys(step, turn, known)
+    frames_from_the_key = np.array([0, 1, 2, 3, 4, 5, 4, 3, 2, 1, 0, 1])  # the root's; after its last key too
+    expected = np.minimum(1.0, frames_from_the_key / engine.KEY_RAMP_FRAMES)
+    np.testing.assert_allclose(ramped_step, step * expected[:, None])
+    angles = np.linalg.norm(rotations.quaternion_to_axis_angle(ramped_turn), axis=-1)
+    np.testing.assert_allclose(angles[:, 0], 0.4 * expected, atol=1e-12)
+    other_joint = np.minimum(1.0, np.array([0, 1, 2, 1, 0, 1, 2, 3, 4, 5, 6, 7]) / engine.KEY_RAMP_FRAMES)
+    np.testing.assert_allclose(angles[:, 1], 0.4 * other_joint, atol=1e-12)
+    # at twice the model's frame rate the ramp takes twice the frames
+    slow_step, _ = engine.ramped_from_the_keys(step, turn, known, scale=2.0)
+    np.testing.assert_allclose(slow_step[:, 0], np.minimum(1.0, frames_from_the_key / (2 * engine.KEY_RAMP_FRAMES)))
+
+
+def test_on_another_body_the_fill_eases_onto_the_keys():
+    """A correction the held-out keys confirm (the take's frames lie 0.05 above the keys' curve, the model lifts
+    by as much) is kept whole on the model's own body; on another it grows from nothing at each key
+    (KEY_RAMP_FRAMES), so the take does not jump onto a key in one frame."""
+    motion = make_motion(num_frames=121)
+    known = every_kth_frame(121, 4, 10)
+    walk = np.arange(121)[:, None] * [2.5, 0.0, 0.0] + [0.0, 90.0, 0.0]  # a path the keys' cubic gets right
+    lift = np.where(np.arange(121) % 20 == 0, 0.0, 0.05)[:, None] * [0.0, 1.0, 0.0]  # every other key too
+    lifted = Motion(motion.skeleton, walk + lift, motion.local_quaternions, motion.frame_time)
+    skeleton = motion.skeleton
+    other_body = Skeleton(skeleton.names, skeleton.parents, 1.5 * skeleton.offsets)
+    rig_take = Motion(other_body, lifted.root_positions, lifted.local_quaternions, lifted.frame_time)
+    model = ShiftingModel(skeleton, step=(0.0, 0.05, 0.0))
+    guess, _ = baselines.first_guess(lifted.root_positions, lifted.local_quaternions, known)
+    own_lift = (engine.fill_motion(lifted, known, model).root_positions - guess)[:, 1]
+    rig_lift = (engine.fill_motion(rig_take, known, model).root_positions - guess)[:, 1]
+    mid_gap, next_to_a_key = [15, 55, 95], [11, 59, 101]
+    np.testing.assert_allclose(own_lift[mid_gap], 0.05, rtol=0.05)
+    np.testing.assert_allclose(own_lift[next_to_a_key], 0.05, rtol=0.05)
+    np.testing.assert_allclose(rig_lift[mid_gap], 0.05, rtol=0.05)
+    np.testing.assert_allclose(rig_lift[next_to_a_key], 0.05 / engine.KEY_RAMP_FRAMES, rtol=0.05)
+
+
 def test_progress_counts_every_window_the_model_fills():
     motion = make_motion(num_frames=300)
     known = every_kth_frame(300, 4, 10)
