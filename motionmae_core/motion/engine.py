@@ -366,8 +366,12 @@ FRAMES_TO_TELL = 5
 # On another body, the share of the model's correction is taken this many standard errors below what the
 # held-out frames estimate: the take's own curves are what the animator has, and the model must show it beats them.
 SURE_ERRORS = 1.0
-# A change to the take larger than this times the first guess's error at the held-out keys is cut down to it.
+# A change to the take larger than this times the first guess's error at the held-out keys is cut down to it;
+# one smaller than SMALLEST_CHANGE times it leaves the take's own curves, in proportion: a model with nothing to
+# add would otherwise put its first guess in place of the curves (a wave on the model's own body, where it
+# turns joints by 0.02 degrees: 1.10x Bezier's error at keys every 10 frames, the cubic guess's own).
 LARGEST_CHANGE = 2.0
+SMALLEST_CHANGE = 0.05
 
 
 def held_out_keys(known: np.ndarray, longest_gap: float) -> np.ndarray:
@@ -403,12 +407,15 @@ class HeldOutEvidence:
         return self._capped(self.pose_share, self.pose_guess_error, mean_change)
 
     def _capped(self, share: float, guess_error: float, mean_change: float) -> float:
-        """``share``, and at most what keeps the model's mean change to the take within LARGEST_CHANGE times
-        the first guess's error at the held-out keys: a correction far beyond what the guess can be wrong
-        by is the model's invention, not the motion's."""
-        if not self.bounds_the_gaps or mean_change <= LARGEST_CHANGE * guess_error:
+        """``share``, at most what keeps the model's mean change to the take within LARGEST_CHANGE times the
+        first guess's error at the held-out keys (a correction far beyond what the guess can be wrong by is
+        the model's invention, not the motion's), and scaled down where the change is below SMALLEST_CHANGE
+        times that error (the model adds next to nothing: the take keeps its curves)."""
+        if not self.bounds_the_gaps or not guess_error:
             return share
-        return min(share, LARGEST_CHANGE * guess_error / mean_change)
+        if mean_change > LARGEST_CHANGE * guess_error:
+            return min(share, LARGEST_CHANGE * guess_error / mean_change)
+        return share * min(1.0, mean_change / (SMALLEST_CHANGE * guess_error))
 
 
 @dataclass(frozen=True)

@@ -366,6 +366,24 @@ def test_on_another_body_the_fill_eases_onto_the_keys():
     np.testing.assert_allclose(rig_lift[next_to_a_key], 0.05 / engine.KEY_RAMP_FRAMES, rtol=0.05)
 
 
+def test_a_model_that_changes_next_to_nothing_leaves_the_takes_curves():
+    """A model whose change is a sliver of what the first guess misses by at the held-out keys (SMALLEST_CHANGE)
+    has nothing to add: the fill keeps the curves the keys already have, not the guess the model left as it
+    was; a change of half the guess's miss is kept whole."""
+    motion = make_motion(num_frames=170)
+    known = every_kth_frame(170, 4, 10)
+    curves = Motion(motion.skeleton, motion.root_positions + [0.0, 0.0, 0.5], motion.local_quaternions, 1 / 30)
+    unknown = ~known[:, 0]
+    still = engine.fill_motion(motion, known, ShiftingModel(motion.skeleton, step=(0.0, 1e-6, 0.0)), curves)
+    np.testing.assert_allclose(still.root_positions[unknown], curves.root_positions[unknown], atol=1e-4)
+    np.testing.assert_allclose(still.local_quaternions[unknown], curves.local_quaternions[unknown], atol=1e-9)
+    evidence = engine.HeldOutEvidence(1.0, 1.0, 2.0, 2.0, bounds_the_gaps=True, frames=8)
+    assert evidence.root_weight(1.0) == 1.0
+    assert evidence.root_weight(engine.SMALLEST_CHANGE) == pytest.approx(0.5)
+    assert evidence.root_weight(0.0) == 0.0
+    assert evidence.root_weight(8.0) == pytest.approx(engine.LARGEST_CHANGE * 2.0 / 8.0)
+
+
 def test_progress_counts_every_window_the_model_fills():
     motion = make_motion(num_frames=300)
     known = every_kth_frame(300, 4, 10)
