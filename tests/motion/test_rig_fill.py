@@ -106,6 +106,15 @@ def test_a_continuation_keys_the_frames_after_the_last_key():
         rig_fill.predict_continuation(take, "interpolation", 6, np.zeros(3, dtype=bool))
 
 
+class TurningModel(EchoModel):
+    """Turns every hidden joint by a tenth of a radian about X: a model with something to change."""
+
+    def complete(self, root_positions, local_quaternions, known):
+        roots, quaternions = super().complete(root_positions, local_quaternions, known)
+        turn = rotations.axis_angle_to_quaternion(np.array([0.1, 0.0, 0.0]))
+        return roots, np.where(known[..., None], quaternions, rotations.quaternion_multiply(quaternions, turn))
+
+
 def test_a_fill_that_keeps_the_takes_curves_says_so():
     """A model of another body, on a take with two keys to hold out (FRAMES_TO_TELL): the fill writes the
     take's own curves, and says so (the add-on's report); the model of the take's own body is trusted."""
@@ -117,6 +126,6 @@ def test_a_fill_that_keeps_the_takes_curves_says_so():
     assert kept.kept_curves
     _, curves = rig_fill.model_motion(take)
     np.testing.assert_allclose(kept.motion.root_positions, curves.root_positions, atol=1e-12)
-    trusted = rig_fill.fill_gaps(take, ShiftingModel(skeleton, step=(0.0, 0.05, 0.0)), in_scope, writable)
+    trusted = rig_fill.fill_gaps(take, TurningModel(skeleton), in_scope, writable)
     assert not trusted.kept_curves
     assert not rig_fill.fill_gaps(take, "interpolation", in_scope, writable).kept_curves
