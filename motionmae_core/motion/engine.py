@@ -175,11 +175,14 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fall
     corrected_roots = guess_roots + root_step
     corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
     evidence = _held_out_evidence(motion, known, refills, refill_corrections, prior_frames)
-    unknown = ~known.all(axis=1)
+    # the frames the model may change (a take at 60 fps keyed every 5 frames has none: the keys' cubic stays)
+    correctable = _correctable(known, scale).any(axis=1)
     root_weight, pose_weight = 1.0, 1.0
-    if evidence is not None and unknown.any():
-        pose_change = _pose_distance(motion.skeleton, guess_quaternions[unknown], corrected_quaternions[unknown])
-        root_change = np.linalg.norm(root_step[unknown], axis=-1).mean()
+    if evidence is not None and correctable.any():
+        pose_change = _pose_distance(
+            motion.skeleton, guess_quaternions[correctable], corrected_quaternions[correctable]
+        )
+        root_change = np.linalg.norm(root_step[correctable], axis=-1).mean()
         root_weight = evidence.root_weight(root_change)
         pose_weight = evidence.pose_weight(pose_change)
     if fallback is None:
@@ -225,9 +228,7 @@ def _change_to_the_guess(plan: _WindowPlan, filled, scale: float, skeleton: Skel
     step, turn = _difference(at_model_rate.roots, at_model_rate.quaternions, *filled, at_model_rate.known)
     if scale != 1.0:
         step, turn = _resample(step, turn, np.arange(len(take.known)) / scale)
-        # in a gap shorter than a few of the model's frames the keys' own cubic is closer than a correction
-        # moved by up to half a frame with the keys (at 120 fps: 0.04 against 0.05 cm at keys every 5 frames)
-        unchanged = take.known | (_gap_lengths_per_joint(take.known) < SHORTEST_CORRECTED_GAP * scale)
+        unchanged = ~_correctable(take.known, scale)
         step = np.where(unchanged[:, :1], 0.0, step)
         turn = np.where(unchanged[..., None], [1.0, 0.0, 0.0, 0.0], turn)
     return within_the_keys(step, turn, take.roots, take.quaternions, take.known, skeleton)
@@ -312,6 +313,16 @@ def _keys_at_model_rate(known: np.ndarray, scale: float) -> np.ndarray:
     farthest_first = np.argsort(-distance[frames], kind="stable")
     source[nearest[frames[farthest_first]], joints[farthest_first]] = frames[farthest_first]
     return source
+
+
+def _correctable(known: np.ndarray, scale: float) -> np.ndarray:
+    """(T, J) where the model may change the first guess: not at a key, and, at another frame rate than the
+    model's, not in a gap shorter than a few of the model's frames, where the keys' own cubic is closer than
+    a correction moved by up to half a frame with the keys (at 120 fps: 0.04 against 0.05 cm at keys every 5
+    frames)."""
+    if scale == 1.0:
+        return ~known
+    return ~known & (_gap_lengths_per_joint(known) >= SHORTEST_CORRECTED_GAP * scale)
 
 
 def _gap_lengths_per_joint(known: np.ndarray) -> np.ndarray:
