@@ -384,6 +384,23 @@ def test_a_model_that_changes_next_to_nothing_leaves_the_takes_curves():
     assert evidence.root_weight(8.0) == pytest.approx(engine.LARGEST_CHANGE * 2.0 / 8.0)
 
 
+def test_short_gaps_at_another_frame_rate_keep_the_keys_cubic():
+    """At 120 fps keyed every 8 frames no gap is three of the model's frames long: the model may change no
+    frame, and the fill is the engine's cubic through the keys, not a blend back towards the take's curves
+    for a model that did nothing."""
+    motion = make_motion(num_frames=161)
+    fast = Motion(motion.skeleton, motion.root_positions, motion.local_quaternions, 1 / 120)
+    known = every_kth_frame(161, 4, 8)
+    curves = Motion(motion.skeleton, motion.root_positions + [0.0, 0.0, 0.5], motion.local_quaternions, 1 / 120)
+    model = ShiftingModel(motion.skeleton, frame_time=1 / 30)
+    other_body = Skeleton(motion.skeleton.names, motion.skeleton.parents, 1.5 * motion.skeleton.offsets)
+    rig_take = Motion(other_body, fast.root_positions, fast.local_quaternions, fast.frame_time)
+    filled = engine.fill_motion(rig_take, known, model, curves)
+    cubic, _ = baselines.first_guess(fast.root_positions, fast.local_quaternions, known, frame_scale=4.0)
+    unknown = ~known[:, 0]
+    np.testing.assert_allclose(filled.root_positions[unknown], cubic[unknown], atol=1e-9)
+
+
 def test_progress_counts_every_window_the_model_fills():
     motion = make_motion(num_frames=300)
     known = every_kth_frame(300, 4, 10)
