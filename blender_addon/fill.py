@@ -45,14 +45,14 @@ class FillReport:
     bones: int
     seconds: float
     predicted: bool = False
-    kept_curves: bool = False  # the model did no better than the take's curves on keys held out of it
+    kept_curves: bool = False  # on keys held out of the take the model did not improve on its curves
 
     def message(self) -> str:
         if self.predicted:
             return f"Predicted {self.frames} frames on {self.bones} bones in {self.seconds:.2f} s"
         message = f"Filled {self.gaps} gaps, {self.frames} frames on {self.bones} bones in {self.seconds:.2f} s"
         if self.kept_curves:
-            message += " with your own curves: the model did no better on keys held out of this take"
+            message += " with your own curves: on keys held out of this take the model did not improve on them"
         return message
 
 

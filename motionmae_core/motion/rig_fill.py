@@ -71,7 +71,8 @@ class RigFill:
     motion: Motion
     write: np.ndarray | None = None
     gaps: int = 0
-    # the model's fill leant all the way back to the take's own curves (it did no better on held-out keys)
+    # the model's fill leant all the way back to the take's own curves (on held-out keys it did no better, or
+    # changed next to nothing)
     kept_curves: bool = False
 
 
