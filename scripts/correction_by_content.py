@@ -7,7 +7,7 @@ engine's first guess and the model's correction of it (``engine.model_correction
 the median over a content's files of the model's error over the guess's (mean joint distance on the frames
 without keys) and of the mean turn the model gives a joint there. Found with it (session 16): the shipped
 model turns the joints of standing motions (waves, raised hands) by a fiftieth of a degree, where it
-corrects walks and runs by 2 to 6 degrees and halves their error.
+corrects walks and runs by 2 to 6 degrees and cuts their error to about a third.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 
 from motionmae_core import runtime
 from motionmae_core.data import windows
-from motionmae_core.motion import bvh, engine, rotations
+from motionmae_core.motion import baselines, bvh, engine, rotations
 from motionmae_core.motion.skeleton import forward_kinematics_quaternion
 
 WINDOW = 65
@@ -62,12 +62,12 @@ def main() -> None:
         known = np.zeros((WINDOW, motion.skeleton.num_joints), dtype=bool)
         known[:: args.k] = known[-1] = True
         step, turn = engine.model_correction(model, roots, quaternions, known, 1.0)
-        guess = engine._first_guess(roots, quaternions, known)
-        corrected = guess.roots + step, rotations.quaternion_multiply(guess.quaternions, turn)
+        guess_roots, guess_quaternions = baselines.first_guess(roots, quaternions, known)
+        corrected = guess_roots + step, rotations.quaternion_multiply(guess_quaternions, turn)
         unknown = ~known.all(axis=1)
         truth = roots, quaternions
         model_error = joint_error(*corrected, *truth, motion.skeleton, unknown)
-        guess_error = joint_error(guess.roots, guess.quaternions, *truth, motion.skeleton, unknown)
+        guess_error = joint_error(guess_roots, guess_quaternions, *truth, motion.skeleton, unknown)
         degrees = np.degrees(np.linalg.norm(rotations.quaternion_to_axis_angle(turn), axis=-1))[unknown].mean()
         content = re.match(r"dataset-\d_([^_]+)_", path.name).group(1)
         results[content].append((model_error / guess_error, degrees))

@@ -245,11 +245,7 @@ KEY_RAMP_FRAMES = 2.0
 def ramped_from_the_keys(step, turn, known, scale: float = 1.0):
     """The root's step (T, 3) and each joint's turn (T, J, 4) scaled, per joint, by its distance in frames
     from its nearest key over KEY_RAMP_FRAMES (of the model's rate, ``scale`` frames of the take's), up to 1."""
-    previous, following = baselines._previous_and_next_keys(known)
-    frame = np.arange(len(known))[:, None]
-    after_previous = np.where(previous >= 0, frame - previous, np.inf)
-    before_following = np.where(following < len(known), following - frame, np.inf)
-    ramp = np.minimum(1.0, np.minimum(after_previous, before_following) / (KEY_RAMP_FRAMES * scale))
+    ramp = np.minimum(1.0, _frames_to_nearest_key(known) / (KEY_RAMP_FRAMES * scale))
     turn = rotations.axis_angle_to_quaternion(rotations.quaternion_to_axis_angle(turn) * ramp[..., None])
     return step * ramp[:, :1], turn
 
@@ -313,6 +309,15 @@ def _keys_at_model_rate(known: np.ndarray, scale: float) -> np.ndarray:
     farthest_first = np.argsort(-distance[frames], kind="stable")
     source[nearest[frames[farthest_first]], joints[farthest_first]] = frames[farthest_first]
     return source
+
+
+def _frames_to_nearest_key(known: np.ndarray) -> np.ndarray:
+    """(T, J) per frame and joint, the frames to the joint's nearest key (0 at a key, inf without any)."""
+    previous, following = baselines._previous_and_next_keys(known)
+    frame = np.arange(len(known))[:, None]
+    after_previous = np.where(previous >= 0, frame - previous, np.inf)
+    before_following = np.where(following < len(known), following - frame, np.inf)
+    return np.minimum(after_previous, before_following)
 
 
 def _correctable(known: np.ndarray, scale: float) -> np.ndarray:
@@ -513,9 +518,7 @@ def _held_out_frames(known: np.ndarray, window: int, scale: float) -> tuple[np.n
     to a kept key, and (T,) each frame's distance from the nearest kept key."""
     held_out = held_out_keys(known, (window - 2) * scale)
     gaps = _gap_lengths(~known | held_out[:, None])
-    previous, following = baselines._previous_and_next_keys((known & ~held_out[:, None]).all(axis=1, keepdims=True))
-    frame = np.arange(len(known))[:, None]
-    distance = np.minimum(frame - previous, following - frame)[:, 0]
+    distance = _frames_to_nearest_key((known & ~held_out[:, None]).all(axis=1, keepdims=True))[:, 0]
     held_out &= (gaps >= SHORTEST_HELD_OUT_GAP * scale) & (distance >= NEAREST_KEPT_KEY * scale)
     return held_out, distance
 
