@@ -45,15 +45,18 @@ class FillReport:
     bones: int
     seconds: float
     predicted: bool = False
-    kept_curves: bool = False  # on keys held out of the take the model did not improve on its curves
+    # on keys held out of the take the model did not improve on its curves: nothing was keyed
+    kept_curves: bool = False
 
     def message(self) -> str:
         if self.predicted:
             return f"Predicted {self.frames} frames on {self.bones} bones in {self.seconds:.2f} s"
-        message = f"Filled {self.gaps} gaps, {self.frames} frames on {self.bones} bones in {self.seconds:.2f} s"
         if self.kept_curves:
-            message += " with your own curves: on keys held out of this take the model did not improve on them"
-        return message
+            return (
+                f"Kept your curves in {self.gaps} gaps, nothing keyed: on keys held out of this take the model "
+                f"did not improve on them ({self.seconds:.2f} s)"
+            )
+        return f"Filled {self.gaps} gaps, {self.frames} frames on {self.bones} bones in {self.seconds:.2f} s"
 
 
 def method_name(model_path: str = "") -> str:
@@ -120,7 +123,7 @@ class ArmatureMotion:
 
     @property
     def curves(self):
-        """What the F-curves give on every frame now, on the model's skeleton."""
+        """The F-curves on the model's skeleton: what they give on every frame now, and through fewer keys."""
         return self._model_motion[1]
 
 
@@ -418,13 +421,14 @@ def fill_gaps(
         filled = _fill(data, rig_fill.fill_gaps, method, in_scope, writable, key_step, progress=fill_progress)
     except rig_fill.NothingToWrite as error:
         raise MotionMAEError(f"No gaps to fill on '{armature.name}' ({scope.lower()} scope): {error}") from None
+    if filled.kept_curves:  # the fill is what the curves already give: the animator's keys stay as they are
+        return FillReport(gaps=filled.gaps, frames=0, bones=0, seconds=time.perf_counter() - start, kept_curves=True)
     _write(data, filled, style, scene, write_progress)
     return FillReport(
         gaps=filled.gaps,
         frames=int(filled.write.any(axis=1).sum()),
         bones=int(filled.write.any(axis=0).sum()),
         seconds=time.perf_counter() - start,
-        kept_curves=filled.kept_curves,
     )
 
 

@@ -12,10 +12,10 @@ What the model changes in the guess is kept only as far as the take supports it:
 a take at another frame rate is filled at the model's (:func:`model_correction`),
 the root stays within the path its keys give (:func:`within_the_keys`), and the
 take is filled once more with every other key left out, to see whether the model
-beats the guess there (:func:`held_out_evidence`, scored on the take's own skeleton,
-which may be a rig's proportions; on a body other than the model's the model gets
-no trust its own data earned it); where it does not, the result leans towards the
-caller's fallback (the curves an animator already has) or the guess.
+beats the curves those fewer keys give there (:func:`held_out_evidence`, scored on the
+take's own skeleton, which may be a rig's proportions; on a body other than the model's
+the model gets no trust its own data earned it); where it does not, the result leans
+towards the caller's curves (what an animator already has) or the guess.
 
 This module runs inside Blender, so it imports numpy only; a model is any
 object with ``window_length``, ``skeleton`` and
@@ -27,11 +27,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
 
-from . import baselines, framing, rotations
+from . import baselines, fcurves, framing, rotations
 from .framing import REFERENCE_FRAME
 from .skeleton import Motion, Skeleton, forward_kinematics_quaternion
 
@@ -53,19 +54,53 @@ class MotionModel(Protocol):
     ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
+class Curves(Protocol):
+    """The curves an animator already has through a take's keys (Blender's F-curves)."""
+
+    motion: Motion  # the take on every frame, as its keys give it
+
+    def through(self, frames: slice, known: np.ndarray) -> Motion:
+        """The take's ``frames`` as its keys on ``known`` (of those frames) alone would give them."""
+        ...
+
+
+@dataclass(frozen=True)
+class BezierCurves:
+    """Blender's default curves through a take's keys: a Bezier F-curve per quaternion component and per
+    root axis through the values on ``known`` (:func:`.fcurves.bezier_through_keys`), the quaternions
+    normalised as Blender does when it poses a bone. For takes from files; a rig's curves are its own."""
+
+    take: Motion
+    known: np.ndarray
+
+    @cached_property
+    def motion(self) -> Motion:
+        return self.through(slice(None), self.known)
+
+    def through(self, frames: slice, known: np.ndarray) -> Motion:
+        take = self.take
+        roots, quaternions = take.root_positions[frames].copy(), take.local_quaternions[frames].copy()
+        for joint in np.flatnonzero(known.any(axis=0)):
+            quaternions[:, joint] = fcurves.bezier_through_keys(quaternions[:, joint], known[:, joint])
+        if known[:, 0].any():
+            roots = fcurves.bezier_through_keys(roots, known[:, 0])
+        return Motion(take.skeleton, roots, rotations.normalize_quaternion(quaternions), take.frame_time, take.name)
+
+
 def fill_motion(
     motion: Motion,
     known: np.ndarray,
     method: str | MotionModel = "interpolation",
-    fallback: Motion | None = None,
+    curves: Curves | None = None,
     progress: Progress | None = None,
 ) -> Motion:
     """Completes ``motion`` where ``known`` (T, J) is False.
 
-    With a model, ``fallback`` is the motion the keys already give (Blender's curves through the
-    animator's keys); where the model does worse than the first guess on keys held out of the take
-    (:func:`held_out_evidence`), the result leans that way, towards the fallback or, without one,
-    the first guess. ``progress`` is called with the number of windows each batch of the model filled."""
+    With a model, ``curves`` are what the keys already give (Blender's curves through the animator's
+    keys): the model's fill is weighed against them on keys held out of the take (the curves through
+    the keys left, :func:`held_out_evidence`), and where it does no better the result leans towards
+    them or, without them, towards the first guess. ``progress`` is called with the number of windows
+    each batch of the model filled."""
     known = np.asarray(known, dtype=bool)
     if known.shape != motion.local_quaternions.shape[:2]:
         raise FillError(f"known mask has shape {known.shape}, the motion has {motion.local_quaternions.shape[:2]}")
@@ -77,7 +112,7 @@ def fill_motion(
         root_positions, local_quaternions = BASELINES[method](motion.root_positions, motion.local_quaternions, known)
     else:
         _check_skeleton(method.skeleton, motion.skeleton)
-        root_positions, local_quaternions = _fill_with_model(method, motion, known, fallback, progress)
+        root_positions, local_quaternions = _fill_with_model(method, motion, known, curves, progress)
 
     # filled frames on the hemisphere of the frame before them, so that keys through them take the short way
     local_quaternions = rotations.remove_quaternion_sign_flips(local_quaternions, keep=known)
@@ -154,10 +189,10 @@ class _WindowPlan:
     holds_keys: np.ndarray  # (N, W, J)
 
 
-def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fallback: Motion | None, progress=None):
+def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curves: Curves | None, progress=None):
     """The first guess at the take's rate, corrected by the model at its own rate, as far as the held-out
-    keys say the correction helps. The take and its refills with keys held out go through the model
-    together, in full batches."""
+    keys say the correction beats the take's curves (or, without them, the guess). The take and its
+    refills with keys held out go through the model together, in full batches."""
     scale = frame_scale(model, motion.frame_time)
     take = _first_guess(motion.root_positions, motion.local_quaternions, known, scale)
     plan = _plan_windows(model, take, scale)
@@ -166,15 +201,16 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fall
     corrections = _corrections(model, plans, scale, progress)
     prior_frames = _prior_frames(model, motion)
     if not prior_frames:  # another body
+        ramp_frames = _ramp_frames(motion, known, refills, corrections[1:], scale, curves)
         corrections = [
-            ramped_from_the_keys(*change, planned.take.known, scale)
+            ramped_from_the_keys(*change, planned.take.known, scale, ramp_frames)
             for change, planned in zip(corrections, plans, strict=True)
         ]
     (root_step, turns), *refill_corrections = corrections
     guess_roots, guess_quaternions = take.roots, take.quaternions
     corrected_roots = guess_roots + root_step
     corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
-    evidence = _held_out_evidence(motion, known, refills, refill_corrections, prior_frames)
+    evidence = _held_out_evidence(motion, known, refills, refill_corrections, prior_frames, curves)
     # the frames the model may change (a take at 60 fps keyed every 5 frames has none: the keys' cubic stays)
     correctable = _correctable(known, scale).any(axis=1)
     root_weight, pose_weight = 1.0, 1.0
@@ -185,10 +221,10 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, fall
         root_change = np.linalg.norm(root_step[correctable], axis=-1).mean()
         root_weight = evidence.root_weight(root_change)
         pose_weight = evidence.pose_weight(pose_change)
-    if fallback is None:
+    if curves is None:
         base_roots, base_quaternions = guess_roots, guess_quaternions
     else:
-        base_roots, base_quaternions = fallback.root_positions, fallback.local_quaternions
+        base_roots, base_quaternions = curves.motion.root_positions, curves.motion.local_quaternions
     filled_roots = base_roots + root_weight * (corrected_roots - base_roots)
     filled_quaternions = rotations.quaternion_slerp(base_quaternions, corrected_quaternions, pose_weight)
     return filled_roots, filled_quaternions
@@ -234,20 +270,49 @@ def _change_to_the_guess(plan: _WindowPlan, filled, scale: float, skeleton: Skel
     return within_the_keys(step, turn, take.roots, take.quaternions, take.known, skeleton)
 
 
-# On a body not the model's own, a correction grows from nothing at each of a joint's keys over this many
-# frames of the model's rate: there the model often disagrees with the frames right next to a key, and the
-# take would jump onto the key in one frame (a dance of another rig keyed every 20 frames: the hips jumped
-# 0.20 hip heights in a frame onto a key, 3.1x the mocap's fastest move; eased in, 1.98x). On its own body the
-# model's corrections next to a key are what it learned, and easing them costs 14 % of BN2-KEYS' L2P at k = 5.
-KEY_RAMP_FRAMES = 2.0
+# On a body not the model's own, a correction grows from nothing at each of a joint's keys, over more frames
+# (of the model's rate) the less it gains on the held-out keys. Those keys, each in the middle of a gap twice
+# the take's, show the model where the curves miss most and tell nothing of the frames near a key, where the
+# curves are close and a model on a foreign body often is not. So the ramp takes LONGEST_KEY_RAMP frames (two
+# thirds of a second at the model's 30 fps) times the share of the curves' squared miss at the held-out keys
+# that the model's share of its correction leaves, and at least SHORTEST_KEY_RAMP. Eased in over 2 frames
+# everywhere, the rig benchmark's worst rows were 1.13x and 1.23x Bezier (a dance and a backflip keyed every 20
+# frames, the model ahead on their held-out keys); over 20 frames everywhere 0.99x, but a Bandai-Namco walk on a
+# Rigify rig, which the model gets all but right on its held-out keys, rose from 0.22x to 0.70x at k = 20
+# (6, 10, 20 and 40 frames tried, 20 chosen on half of the clips that use the model; on the other half the worst
+# row is then 1.00x). On its own body the model's corrections next to a key are what it learned, and easing them
+# (over 2 frames) costs 14 % of BN2-KEYS' L2P at k = 5.
+SHORTEST_KEY_RAMP = 2.0
+LONGEST_KEY_RAMP = 20.0
 
 
-def ramped_from_the_keys(step, turn, known, scale: float = 1.0):
+def _ramp_frames(motion: Motion, known: np.ndarray, refills, refill_corrections, scale: float, curves):
+    """(root, pose): the frames over which the model's corrections to the root and to the pose grow from the
+    keys on another body, from how much its corrections, eased in over SHORTEST_KEY_RAMP frames, gain on
+    the held-out keys (LONGEST_KEY_RAMP where none can be held out)."""
+    eased = [
+        ramped_from_the_keys(*change, refill.plan.take.known, scale, (SHORTEST_KEY_RAMP, SHORTEST_KEY_RAMP))
+        for change, refill in zip(refill_corrections, refills, strict=True)
+    ]
+    evidence = _held_out_evidence(motion, known, refills, eased, 0.0, curves)
+    if evidence is None:
+        return LONGEST_KEY_RAMP, LONGEST_KEY_RAMP
+    return tuple(
+        float(np.clip(LONGEST_KEY_RAMP * left, SHORTEST_KEY_RAMP, LONGEST_KEY_RAMP))
+        for left in (evidence.root_miss_left, evidence.pose_miss_left)
+    )
+
+
+def ramped_from_the_keys(step, turn, known, scale: float = 1.0, ramp_frames=(SHORTEST_KEY_RAMP, SHORTEST_KEY_RAMP)):
     """The root's step (T, 3) and each joint's turn (T, J, 4) scaled, per joint, by its distance in frames
-    from its nearest key over KEY_RAMP_FRAMES (of the model's rate, ``scale`` frames of the take's), up to 1."""
-    ramp = np.minimum(1.0, _frames_to_nearest_key(known) / (KEY_RAMP_FRAMES * scale))
-    turn = rotations.axis_angle_to_quaternion(rotations.quaternion_to_axis_angle(turn) * ramp[..., None])
-    return step * ramp[:, :1], turn
+    from its nearest key over ``ramp_frames`` (for the root's step, for the turns; of the model's rate,
+    ``scale`` frames of the take's), up to 1."""
+    root_frames, pose_frames = ramp_frames
+    distance = _frames_to_nearest_key(known) / scale
+    turn = rotations.axis_angle_to_quaternion(
+        rotations.quaternion_to_axis_angle(turn) * np.minimum(1.0, distance / pose_frames)[..., None]
+    )
+    return step * np.minimum(1.0, distance[:, :1] / root_frames), turn
 
 
 # The model may move the root off the keys' path by at most what the root moves between the keys around a
@@ -380,8 +445,10 @@ NEAREST_KEPT_KEY = 2
 CLEAR_LOSS = 1.5
 FRAMES_TO_TELL = 5
 # On another body, the share of the model's correction is taken this many standard errors below what the
-# held-out frames estimate: the take's own curves are what the animator has, and the model must show it beats them.
-SURE_ERRORS = 1.0
+# held-out frames estimate: the take's own curves are what the animator has, and the model must show it beats them
+# (with the curves as what it is weighed against, 1 left three rig benchmark rows at 1.001x-1.005x Bezier, 2 one
+# at 1.001x, the mean over the 54 rows that use the model 0.815x -> 0.818x).
+SURE_ERRORS = 2.0
 # A change to the take larger than this times the first guess's error at the held-out keys is cut down to it;
 # one smaller than SMALLEST_CHANGE times it leaves the take's own curves, in proportion: a model with nothing to
 # add would otherwise put its first guess in place of the curves (a wave on the model's own body, where it
@@ -403,13 +470,18 @@ def held_out_keys(known: np.ndarray, longest_gap: float) -> np.ndarray:
 @dataclass(frozen=True)
 class HeldOutEvidence:
     """How the model did on keys held out of the take, for the root's position and for the pose (every
-    joint's position relative to the root): the share of its correction there that came closest to the
+    joint's position relative to the root): the share of the way from the take's curves through the keys
+    left (or, without curves, from the first guess) to the model's fill that came closest to the held-out
     keys, and how far the first guess was from them (mean per frame)."""
 
     root_share: float
     pose_share: float
     root_guess_error: float
     pose_guess_error: float
+    # the share of the squared miss at the held-out keys of what the model is weighed against that is left
+    # with the share of its correction (1: it gains nothing)
+    root_miss_left: float
+    pose_miss_left: float
     # whether the held-out keys lie as far from the keys kept around them as half the take's longest gap
     # (every other key of evenly spaced keys: twice that), so that the guess's error there bounds its error
     # anywhere in the take's own gaps
@@ -480,20 +552,25 @@ def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) ->
     return refills
 
 
-def _held_out_evidence(motion: Motion, known: np.ndarray, refills, corrections, prior_frames: float):
+def _held_out_evidence(motion: Motion, known: np.ndarray, refills, corrections, prior_frames: float, curves=None):
     if not refills:
         return None
     parts = [
-        _held_out_errors(motion, refill, correction) for refill, correction in zip(refills, corrections, strict=True)
+        _held_out_errors(motion, refill, correction, curves)
+        for refill, correction in zip(refills, corrections, strict=True)
     ]
-    root_error, root_correction, pose_error, pose_correction, distance = (
+    root_error, root_correction, root_miss, pose_error, pose_correction, pose_miss, distance = (
         np.concatenate(values) for values in zip(*parts, strict=True)
     )
+    root_share = _least_squares_share(root_error, root_correction, len(distance), prior_frames)
+    pose_share = _least_squares_share(pose_error, pose_correction, len(distance), prior_frames)
     return HeldOutEvidence(
-        root_share=_least_squares_share(root_error, root_correction, len(distance), prior_frames),
-        pose_share=_least_squares_share(pose_error, pose_correction, len(distance), prior_frames),
-        root_guess_error=float(np.linalg.norm(root_error, axis=-1).mean()),
-        pose_guess_error=float(np.linalg.norm(pose_error, axis=(-2, -1)).mean()),
+        root_share=root_share,
+        pose_share=pose_share,
+        root_guess_error=float(np.linalg.norm(root_miss, axis=-1).mean()),
+        pose_guess_error=float(np.linalg.norm(pose_miss, axis=(-2, -1)).mean()),
+        root_miss_left=_miss_left(root_error, root_correction, root_share),
+        pose_miss_left=_miss_left(pose_error, pose_correction, pose_share),
         bounds_the_gaps=bool(np.median(distance) >= _gap_lengths(~known).max() / 2),
         frames=len(distance),
     )
@@ -523,20 +600,35 @@ def _held_out_frames(known: np.ndarray, window: int, scale: float) -> tuple[np.n
     return held_out, distance
 
 
-def _held_out_errors(motion: Motion, refill: _HeldOutRefill, correction):
-    """At the keys a refill left out, the first guess's error and the model's correction, for the root
-    (N, 3) and the pose (N, J, 3), and each key's distance from the nearest kept key."""
+def _held_out_errors(motion: Motion, refill: _HeldOutRefill, correction, curves: Curves | None):
+    """At the keys a refill left out, for the root (N, 3) and the pose (N, J, 3): the miss of what the
+    model's fill is weighed against (the curves through the keys left, or the first guess), the way from
+    that to the model's fill, and the first guess's miss; and each key's distance from the nearest kept key."""
     step, turns = correction
     held_out, guess = refill.held_out, refill.plan.take
     true_roots = motion.root_positions[refill.frames][held_out]
     true_quaternions = motion.local_quaternions[refill.frames][held_out]
-    guess_quaternions = guess.quaternions[held_out]
+    guess_roots, guess_quaternions = guess.roots[held_out], guess.quaternions[held_out]
+    model_roots = guess_roots + step[held_out]
     model_quaternions = rotations.quaternion_multiply(guess_quaternions, turns[held_out])
-    poses = _pose(motion.skeleton, np.concatenate([guess_quaternions, true_quaternions, model_quaternions]))
-    guess_pose, true_pose, model_pose = np.split(poses, 3)
-    pose_error, pose_correction = true_pose - guess_pose, model_pose - guess_pose
-    root_error = true_roots - guess.roots[held_out]
-    return root_error, step[held_out], pose_error, pose_correction, refill.distance[held_out]
+    if curves is None:
+        base_roots, base_quaternions = guess_roots, guess_quaternions
+    else:
+        thinned = curves.through(refill.frames, guess.known)
+        base_roots, base_quaternions = thinned.root_positions[held_out], thinned.local_quaternions[held_out]
+    poses = _pose(
+        motion.skeleton, np.concatenate([guess_quaternions, true_quaternions, model_quaternions, base_quaternions])
+    )
+    guess_pose, true_pose, model_pose, base_pose = np.split(poses, 4)
+    return (
+        true_roots - base_roots,
+        model_roots - base_roots,
+        true_roots - guess_roots,
+        true_pose - base_pose,
+        model_pose - base_pose,
+        true_pose - guess_pose,
+        refill.distance[held_out],
+    )
 
 
 def _pose(skeleton: Skeleton, local_quaternions: np.ndarray) -> np.ndarray:
@@ -573,6 +665,12 @@ def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: 
     per_frame = (correction * (error - share * correction)).reshape(len(error), -1).sum(axis=1)
     standard_error = float(np.sqrt((per_frame * per_frame).sum())) / power
     return float(np.clip(share - SURE_ERRORS * standard_error, 0.0, 1.0))
+
+
+def _miss_left(error: np.ndarray, correction: np.ndarray, share: float) -> float:
+    """|error - share correction|^2 / |error|^2 (1 where there is no error to miss)."""
+    miss = float((error * error).sum())
+    return float(((error - share * correction) ** 2).sum()) / miss if miss > 1e-12 else 1.0
 
 
 def _gap_lengths(unknown: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import engine, masks, retarget, rotations
+from . import engine, fcurves, masks, retarget, rotations
 from .skeleton import Motion
 
 QUATERNION, AXIS_ANGLE = "QUATERNION", "AXIS_ANGLE"
@@ -98,10 +98,43 @@ def predict_continuation(
     return replace(fill_rig(take, method, lean_on_curves=False, progress=progress), write=write, gaps=1)
 
 
-def model_motion(take: RigTake) -> tuple[Motion, Motion]:
+@dataclass(frozen=True)
+class RigCurves:
+    """A take's F-curves on the model's skeleton (:class:`.engine.Curves`): as read on every frame, and
+    through fewer keys as Blender would draw them, channel by channel in each bone's rotation mode, with
+    the default keys' auto-clamped handles (:mod:`.fcurves`)."""
+
+    take: RigTake
+    motion: Motion
+
+    def through(self, frames: slice, known: np.ndarray) -> Motion:
+        take = self.take
+        keyed = take.keyed[frames] & known
+
+        def thinned(values: np.ndarray, keys: np.ndarray) -> np.ndarray:
+            return fcurves.bezier_through_keys(values, keys) if keys.any() else values
+
+        part = replace(
+            take,
+            keyed=keyed,
+            rotations=[
+                None if rotation is None else BoneRotation(rotation.mode, thinned(rotation.values[frames], keys))
+                for rotation, keys in zip(take.rotations, keyed.T, strict=True)
+            ],
+            root_locations=thinned(take.root_locations[frames], keyed[:, 0]),
+            chain_poses={
+                bone: (BoneRotation(rotation.mode, rotation.values[frames]), location[frames])
+                for bone, (rotation, location) in take.chain_poses.items()
+            },
+        )
+        return _motions(part, _bone_poses(part))[1]
+
+
+def model_motion(take: RigTake) -> tuple[Motion, RigCurves]:
     """The take on the model's skeleton: (what the engine fills, its known values from the keys; what the
-    F-curves give on every frame, the curves an animator already has)."""
-    return _motions(take, _bone_poses(take))
+    F-curves give, the curves an animator already has)."""
+    motion, curves = _motions(take, _bone_poses(take))
+    return motion, RigCurves(take, curves)
 
 
 def _motions(take: RigTake, bone_poses) -> tuple[Motion, Motion]:
@@ -125,7 +158,11 @@ def fill_rig(
     motion, curves = _motions(take, bone_poses)
     known = take.known
     filled = engine.fill_motion(
-        motion, known, method, curves if lean_on_curves else None, _counter(progress, motion, known, method)
+        motion,
+        known,
+        method,
+        RigCurves(take, curves) if lean_on_curves else None,
+        _counter(progress, motion, known, method),
     )
     kept_curves = lean_on_curves and not isinstance(method, str) and _same_motion(filled, curves, ~known)
     pose_quaternions, root_locations = retarget.model_to_rig(

@@ -525,8 +525,8 @@ def test_partly_keyed_rotation_gets_keys_on_every_channel(addon, empty_blend):
 @pytest.mark.real_data
 def test_the_report_says_when_the_fill_kept_the_takes_curves(addon, empty_blend, clip_path):
     """A model of another body (the clip's skeleton with legs a third longer) and five keys, two of them to
-    hold out: too few to trust that model on this rig, so Fill Gaps writes the take's own curves and the
-    report says so."""
+    hold out: too few to trust that model on this rig, so Fill Gaps leaves the take's own curves and keys as
+    they are, and the report says so."""
     from blender_addon import fill
     from tests.motion.test_engine import ShiftingModel
 
@@ -535,5 +535,11 @@ def test_the_report_says_when_the_fill_kept_the_takes_curves(addon, empty_blend,
     model = ShiftingModel(skeleton.Skeleton(own.names, own.parents, legs * own.offsets), step=(0.0, 0.05, 0.0))
     armature = import_clip(empty_blend, clip_path)
     block(armature, [1, 11, 21, 31, 41])
+    before = snapshot(armature)
     report = fill.fill_gaps(armature, empty_blend.context.scene, method=model)
-    assert report.kept_curves and "with your own curves" in report.message()
+    assert report.kept_curves and "Kept your curves in 4 gaps, nothing keyed" in report.message()
+    after = snapshot(armature)
+    assert after.keys() == before.keys()
+    for curve, state in before.items():
+        for attribute, values in state.items():
+            np.testing.assert_array_equal(after[curve][attribute], values)

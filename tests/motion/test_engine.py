@@ -244,16 +244,17 @@ def test_a_correction_that_misses_the_held_out_keys_is_mostly_left_out():
     np.testing.assert_allclose(filled.root_positions - guess_root, lift, atol=1e-9)
 
 
-def test_the_fallback_takes_the_share_the_model_loses():
-    motion = make_motion(num_frames=170)
-    known = every_kth_frame(170, 4, 10)
-    fallback = Motion(motion.skeleton, motion.root_positions + [0.0, 0.0, 5.0], motion.local_quaternions, 1 / 30)
-    model = ShiftingModel(motion.skeleton)
-    filled = engine.fill_motion(motion, known, model, fallback)
-    weight = engine.held_out_evidence(model, motion, known, 1.0).root_share
-    guess_root, _ = baselines.first_guess(motion.root_positions, motion.local_quaternions, known)
-    expected = fallback.root_positions + weight * (guess_root + model.step - fallback.root_positions)
-    np.testing.assert_allclose(filled.root_positions[~known[:, 0]], expected[~known[:, 0]])
+def test_the_model_is_weighed_against_the_curves_through_the_keys_left():
+    """A take that Blender's curves through every other key already give exactly: at the held-out keys the
+    curves through the keys left miss nothing, so a model that moves the take (the root lifted, the pose
+    the cubic guess's) does worse than they do, and the fill is the take's curves."""
+    take = engine.BezierCurves(make_motion(num_frames=170), every_kth_frame(170, 4, 8)).motion
+    known = every_kth_frame(170, 4, 4)  # every other key, 4, 12, ..., held out
+    curves = engine.BezierCurves(take, known)
+    filled = engine.fill_motion(take, known, ShiftingModel(take.skeleton, step=(0.0, 0.05, 0.0)), curves)
+    unknown = ~known[:, 0]
+    np.testing.assert_allclose(filled.root_positions[unknown], curves.motion.root_positions[unknown], atol=1e-12)
+    np.testing.assert_allclose(filled.local_quaternions[unknown], curves.motion.local_quaternions[unknown], atol=1e-12)
 
 
 def test_a_take_at_four_times_the_models_rate_is_filled_at_the_models_rate():
@@ -332,21 +333,22 @@ def test_a_correction_grows_from_nothing_at_each_of_a_joints_keys():
     turn = np.tile(rotations.axis_angle_to_quaternion(np.array([0.0, 0.0, 0.4])), (12, 2, 1))
     ramped_step, ramped_turn = engine.ramped_from_the_keys(step, turn, known)
     frames_from_the_key = np.array([0, 1, 2, 3, 4, 5, 4, 3, 2, 1, 0, 1])  # the root's; after its last key too
-    expected = np.minimum(1.0, frames_from_the_key / engine.KEY_RAMP_FRAMES)
+    expected = np.minimum(1.0, frames_from_the_key / engine.SHORTEST_KEY_RAMP)
     np.testing.assert_allclose(ramped_step, step * expected[:, None])
     angles = np.linalg.norm(rotations.quaternion_to_axis_angle(ramped_turn), axis=-1)
     np.testing.assert_allclose(angles[:, 0], 0.4 * expected, atol=1e-12)
-    other_joint = np.minimum(1.0, np.array([0, 1, 2, 1, 0, 1, 2, 3, 4, 5, 6, 7]) / engine.KEY_RAMP_FRAMES)
+    other_joint = np.minimum(1.0, np.array([0, 1, 2, 1, 0, 1, 2, 3, 4, 5, 6, 7]) / engine.SHORTEST_KEY_RAMP)
     np.testing.assert_allclose(angles[:, 1], 0.4 * other_joint, atol=1e-12)
     # at twice the model's frame rate the ramp takes twice the frames
     slow_step, _ = engine.ramped_from_the_keys(step, turn, known, scale=2.0)
-    np.testing.assert_allclose(slow_step[:, 0], np.minimum(1.0, frames_from_the_key / (2 * engine.KEY_RAMP_FRAMES)))
+    np.testing.assert_allclose(slow_step[:, 0], np.minimum(1.0, frames_from_the_key / (2 * engine.SHORTEST_KEY_RAMP)))
 
 
-def test_on_another_body_the_fill_eases_onto_the_keys():
+def test_on_another_body_the_fill_eases_onto_the_keys_the_slower_the_less_it_gains():
     """A correction the held-out keys confirm (the take's frames lie 0.05 above the keys' curve, the model lifts
-    by as much) is kept whole on the model's own body; on another it grows from nothing at each key
-    (KEY_RAMP_FRAMES), so the take does not jump onto a key in one frame."""
+    by as much) is kept whole on the model's own body; on another it grows from nothing at each key, so the
+    take does not jump onto a key in one frame: over SHORTEST_KEY_RAMP frames where it leaves none of the
+    held-out keys' miss, over LONGEST_KEY_RAMP frames times the share of the miss it leaves where it leaves some."""
     motion = make_motion(num_frames=121)
     known = every_kth_frame(121, 4, 10)
     walk = np.arange(121)[:, None] * [2.5, 0.0, 0.0] + [0.0, 90.0, 0.0]  # a path the keys' cubic gets right
@@ -363,7 +365,19 @@ def test_on_another_body_the_fill_eases_onto_the_keys():
     np.testing.assert_allclose(own_lift[mid_gap], 0.05, rtol=0.05)
     np.testing.assert_allclose(own_lift[next_to_a_key], 0.05, rtol=0.05)
     np.testing.assert_allclose(rig_lift[mid_gap], 0.05, rtol=0.05)
-    np.testing.assert_allclose(rig_lift[next_to_a_key], 0.05 / engine.KEY_RAMP_FRAMES, rtol=0.05)
+    np.testing.assert_allclose(rig_lift[next_to_a_key], 0.05 / engine.SHORTEST_KEY_RAMP, rtol=0.05)
+
+    # held-out keys lifted by 0.05 and 0.15 in turn, the model lifting all by 0.1: it leaves part of the miss
+    uneven = np.where((np.arange(121) // 20) % 2 == 0, 0.05, 0.15)[:, None] * (lift > 0)
+    uneven_take = Motion(other_body, walk + uneven, motion.local_quaternions, motion.frame_time)
+    halfway = ShiftingModel(skeleton, step=(0.0, 0.1, 0.0))
+    evidence = engine.held_out_evidence(halfway, uneven_take, known, 1.0)
+    ramp = engine.LONGEST_KEY_RAMP * evidence.root_miss_left
+    assert 5 < ramp < 10  # eased in over more frames than half a gap, none of the held-out keys' frames
+    guess, _ = baselines.first_guess(uneven_take.root_positions, uneven_take.local_quaternions, known)
+    rig_lift = (engine.fill_motion(uneven_take, known, halfway).root_positions - guess)[:, 1]
+    np.testing.assert_allclose(rig_lift[next_to_a_key], evidence.root_share * 0.1 / ramp, rtol=0.05)
+    np.testing.assert_allclose(rig_lift[mid_gap], evidence.root_share * 0.1 * 5 / ramp, rtol=0.05)
 
 
 def test_a_model_that_changes_next_to_nothing_leaves_the_takes_curves():
@@ -372,12 +386,12 @@ def test_a_model_that_changes_next_to_nothing_leaves_the_takes_curves():
     was; a change of half the guess's miss is kept whole."""
     motion = make_motion(num_frames=170)
     known = every_kth_frame(170, 4, 10)
-    curves = Motion(motion.skeleton, motion.root_positions + [0.0, 0.0, 0.5], motion.local_quaternions, 1 / 30)
+    curves = engine.BezierCurves(motion, known)
     unknown = ~known[:, 0]
     still = engine.fill_motion(motion, known, ShiftingModel(motion.skeleton, step=(0.0, 1e-6, 0.0)), curves)
-    np.testing.assert_allclose(still.root_positions[unknown], curves.root_positions[unknown], atol=1e-4)
-    np.testing.assert_allclose(still.local_quaternions[unknown], curves.local_quaternions[unknown], atol=1e-9)
-    evidence = engine.HeldOutEvidence(1.0, 1.0, 2.0, 2.0, bounds_the_gaps=True, frames=8)
+    np.testing.assert_allclose(still.root_positions[unknown], curves.motion.root_positions[unknown], atol=1e-4)
+    np.testing.assert_allclose(still.local_quaternions[unknown], curves.motion.local_quaternions[unknown], atol=1e-9)
+    evidence = engine.HeldOutEvidence(1.0, 1.0, 2.0, 2.0, 0.5, 0.5, bounds_the_gaps=True, frames=8)
     assert evidence.root_weight(1.0) == 1.0
     assert evidence.root_weight(engine.SMALLEST_CHANGE) == pytest.approx(0.5)
     assert evidence.root_weight(0.0) == 0.0
@@ -391,7 +405,7 @@ def test_short_gaps_at_another_frame_rate_keep_the_keys_cubic():
     motion = make_motion(num_frames=161)
     fast = Motion(motion.skeleton, motion.root_positions, motion.local_quaternions, 1 / 120)
     known = every_kth_frame(161, 4, 8)
-    curves = Motion(motion.skeleton, motion.root_positions + [0.0, 0.0, 0.5], motion.local_quaternions, 1 / 120)
+    curves = engine.BezierCurves(fast, known)
     model = ShiftingModel(motion.skeleton, frame_time=1 / 30)
     other_body = Skeleton(motion.skeleton.names, motion.skeleton.parents, 1.5 * motion.skeleton.offsets)
     rig_take = Motion(other_body, fast.root_positions, fast.local_quaternions, fast.frame_time)
@@ -490,21 +504,21 @@ def test_only_a_take_of_the_models_own_body_gets_the_prior(monkeypatch):
 
 def test_on_another_body_a_few_held_out_keys_leave_the_takes_curves():
     """Three keys held out of a short take tell too little (FRAMES_TO_TELL) to trust the model on a body
-    that is not its own: the fill is the fallback, the curves the animator has; on the model's own body
+    that is not its own: the fill is the curves the animator has; on the model's own body
     the same evidence, drawn by the prior, keeps some of the model's correction."""
     motion = make_motion(num_frames=61)
     known = every_kth_frame(61, 4, 10)  # keys 0, 10, ..., 60: 10, 30 and 50 held out
     model = ShiftingModel(motion.skeleton, step=(0.0, 0.05, 0.0))
-    fallback = Motion(motion.skeleton, motion.root_positions + [0.0, 0.0, 5.0], motion.local_quaternions, 1 / 30)
+    curves = engine.BezierCurves(motion, known)
     skeleton = motion.skeleton
     other_body = Skeleton(skeleton.names, skeleton.parents, 1.5 * skeleton.offsets)
     rig_take = Motion(other_body, motion.root_positions, motion.local_quaternions, motion.frame_time)
     assert engine.held_out_evidence(model, rig_take, known, 1.0).frames == 3 < engine.FRAMES_TO_TELL
     unknown = ~known[:, 0]
-    on_the_rig = engine.fill_motion(rig_take, known, model, fallback)
-    np.testing.assert_allclose(on_the_rig.root_positions[unknown], fallback.root_positions[unknown])
-    own = engine.fill_motion(motion, known, model, fallback)
-    assert not np.allclose(own.root_positions[unknown], fallback.root_positions[unknown])
+    on_the_rig = engine.fill_motion(rig_take, known, model, curves)
+    np.testing.assert_allclose(on_the_rig.root_positions[unknown], curves.motion.root_positions[unknown])
+    own = engine.fill_motion(motion, known, model, curves)
+    assert not np.allclose(own.root_positions[unknown], curves.motion.root_positions[unknown])
 
 
 def test_on_another_body_the_share_is_what_the_held_out_frames_make_sure_of():

@@ -1,10 +1,12 @@
 """The add-on's one call into the core (motionmae_core.motion.rig_fill), on a rig built as arrays: Blender
 values in each bone's rotation mode in, the filled values in the same modes out."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from motionmae_core.motion import engine, retarget, rig_fill, rotations
+from motionmae_core.motion import engine, fcurves, retarget, rig_fill, rotations
 from motionmae_core.motion.skeleton import Skeleton
 from tests.motion.test_engine import EchoModel, ShiftingModel
 
@@ -125,7 +127,44 @@ def test_a_fill_that_keeps_the_takes_curves_says_so():
     kept = rig_fill.fill_gaps(take, ShiftingModel(other_body, step=(0.0, 0.05, 0.0)), in_scope, writable)
     assert kept.kept_curves
     _, curves = rig_fill.model_motion(take)
-    np.testing.assert_allclose(kept.motion.root_positions, curves.root_positions, atol=1e-12)
+    np.testing.assert_allclose(kept.motion.root_positions, curves.motion.root_positions, atol=1e-12)
     trusted = rig_fill.fill_gaps(take, TurningModel(skeleton), in_scope, writable)
     assert not trusted.kept_curves
     assert not rig_fill.fill_gaps(take, "interpolation", in_scope, writable).kept_curves
+
+
+def drawn_through(take: rig_fill.RigTake, keyed: np.ndarray) -> rig_fill.RigTake:
+    """The take with each bone's channels and the root's location drawn through ``keyed`` (T, J) alone."""
+    return replace(
+        take,
+        rotations=[
+            rig_fill.BoneRotation(rotation.mode, fcurves.bezier_through_keys(rotation.values, keyed[:, joint]))
+            for joint, rotation in enumerate(take.rotations)
+        ],
+        root_locations=fcurves.bezier_through_keys(take.root_locations, keyed[:, 0]),
+    )
+
+
+def test_the_curves_through_fewer_keys_are_blenders_in_each_bones_own_channels():
+    """What the model is weighed against on held-out keys: each bone's F-curves drawn again through the keys
+    left, channel by channel in the bone's rotation mode (an Euler bone's angles, not its quaternion), and
+    the root's location likewise; through all its keys, a take keyed with Blender's curves is itself."""
+    take = make_take()
+    every_twelfth = np.zeros_like(take.keyed)
+    every_twelfth[::12] = every_twelfth[-1] = True
+    _, curves = rig_fill.model_motion(take)
+    thinned = curves.through(slice(None), every_twelfth)
+    _, expected = rig_fill.model_motion(drawn_through(take, every_twelfth))
+    np.testing.assert_allclose(thinned.local_quaternions, expected.motion.local_quaternions, atol=1e-12)
+    np.testing.assert_allclose(thinned.root_positions, expected.motion.root_positions, atol=1e-12)
+    euler = 1  # the XYZ bone: drawn in quaternion components instead, its curve would differ
+    in_components = rotations.normalize_quaternion(
+        fcurves.bezier_through_keys(thinned.local_quaternions[:, euler], every_twelfth[:, euler])
+    )
+    assert np.abs(np.abs((in_components * expected.motion.local_quaternions[:, euler]).sum(-1)) - 1).max() > 1e-6
+
+    keyed = drawn_through(take, take.keyed)
+    _, keyed_curves = rig_fill.model_motion(keyed)
+    again = keyed_curves.through(slice(None), keyed.known)
+    np.testing.assert_allclose(again.local_quaternions, keyed_curves.motion.local_quaternions, atol=1e-12)
+    np.testing.assert_allclose(again.root_positions, keyed_curves.motion.root_positions, atol=1e-12)

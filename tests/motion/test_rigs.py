@@ -835,8 +835,8 @@ def test_too_few_core_joints_are_reported_and_the_bone_map_fixes_it(addon, empty
     bpy.ops.wm.open_mainfile(filepath=str(path))
     armature = bpy.data.objects["Mixamo"]
     assert armature.data.motionmae_bone_map[bone_names.BANDAI_NAMCO_2_JOINTS.index("Foot_L")].bone == "Fuss.links"
-    report = fill.fill_gaps(armature, bpy.context.scene, method=method)
-    assert report.bones == 21
+    report = fill.fill_gaps(armature, bpy.context.scene, method=method)  # mapped: no longer refused
+    assert report.gaps == (NUM_FRAMES - 1) // 20 and (report.kept_curves or report.bones == 21)
 
     armature.data.motionmae_bone_map[0].bone = ""  # the map says: no bone for the hips
     with pytest.raises(fill.MotionMAEError, match="No bone of 'Mixamo' maps to the model's root joint 'Hips': pick"):
