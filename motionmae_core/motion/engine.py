@@ -450,11 +450,14 @@ FRAMES_TO_TELL = 5
 # at 1.001x, the mean over the 54 rows that use the model 0.815x -> 0.818x).
 SURE_ERRORS = 2.0
 # A change to the take larger than this times the first guess's error at the held-out keys is cut down to it;
-# one smaller than SMALLEST_CHANGE times it leaves the take's own curves, in proportion: a model with nothing to
-# add would otherwise put its first guess in place of the curves (a wave on the model's own body, where it
-# turns joints by 0.02 degrees: 1.10x Bezier's error at keys every 10 frames, the cubic guess's own).
+# one smaller than SMALLEST_CHANGE times it leaves the take's own curves, in proportion from nothing at
+# NOTHING_TO_ADD times it: a model with nothing to add would otherwise put its first guess in place of the
+# curves (a wave on the model's own body, where it turns joints by 0.02 degrees: 1.10x Bezier's error at keys
+# every 10 frames, the cubic guess's own; in proportion from no change, 1.004x on four rig variants; from 0.05,
+# 1.000x, but a belly dance of another rig keyed every 5 frames rose from 0.86x to 0.97x).
 LARGEST_CHANGE = 2.0
 SMALLEST_CHANGE = 0.05
+NOTHING_TO_ADD = 0.02
 
 
 def held_out_keys(known: np.ndarray, longest_gap: float) -> np.ndarray:
@@ -498,12 +501,14 @@ class HeldOutEvidence:
         """``share``, at most what keeps the model's mean change to the take within LARGEST_CHANGE times the
         first guess's error at the held-out keys (a correction far beyond what the guess can be wrong by is
         the model's invention, not the motion's), and scaled down where the change is below SMALLEST_CHANGE
-        times that error (the model adds next to nothing: the take keeps its curves)."""
+        times that error, to nothing at NOTHING_TO_ADD times it (the model adds next to nothing: the take
+        keeps its curves)."""
         if not self.bounds_the_gaps or not guess_error:
             return share
         if mean_change > LARGEST_CHANGE * guess_error:
             return min(share, LARGEST_CHANGE * guess_error / mean_change)
-        return share * min(1.0, mean_change / (SMALLEST_CHANGE * guess_error))
+        small = (mean_change / guess_error - NOTHING_TO_ADD) / (SMALLEST_CHANGE - NOTHING_TO_ADD)
+        return share * float(np.clip(small, 0.0, 1.0))
 
 
 @dataclass(frozen=True)

@@ -241,7 +241,8 @@ RENAMED_CONVENTIONS = [
 @pytest.mark.parametrize("convention", RENAMED_CONVENTIONS)
 def test_fill_gaps_and_predict_continuation_run_with_each_conventions_names(addon, empty_blend, bandai_dir, convention):
     """A Bandai-Namco-2 walk, its bones renamed as the convention names them, keyed every 10th frame: the bone
-    map finds all 21 joints, and both operations key all 21 bones."""
+    map finds all 21 joints, and both operations run: Predict Continuation keys all 21 bones, Fill Gaps
+    too unless it keeps the take's curves."""
     import addon_utils
 
     from blender_addon import fill, keys
@@ -259,7 +260,8 @@ def test_fill_gaps_and_predict_continuation_run_with_each_conventions_names(addo
         pytest.skip("this checkout ships no weights (motionmae_core/weights/*.npz)")
     assert fill.read_armature_motion(armature, empty_blend.context.scene, model).bones == list(bones.values())
     scene = empty_blend.context.scene
-    assert fill.fill_gaps(armature, scene, method=model).bones == 21
+    filled = fill.fill_gaps(armature, scene, method=model)
+    assert filled.gaps == 6 and filled.bones == (0 if filled.kept_curves else 21)  # kept curves: nothing keyed
     assert fill.predict_continuation(armature, scene, num_frames=10, method=model).bones == 21
 
 
@@ -269,7 +271,8 @@ def test_fill_gaps_and_predict_continuation_run_with_each_conventions_names(addo
 @pytest.mark.parametrize("filename", RIGS_DEV)
 def test_fill_gaps_and_predict_continuation_run_on_the_rigs_of_rigs_dev(addon, empty_blend, rigs_dev_dir, filename):
     """Each third-party rig with motion, as its importer brings it in, keyed every 10th of its first 61 frames:
-    both operations key every bone of the bone map that the take animates."""
+    both operations run: Predict Continuation keys every bone of the bone map that the take animates, Fill
+    Gaps too unless it keeps the take's curves."""
     from blender_addon import fill, keys, rig_benchmark
 
     path = rigs_dev_dir / filename
@@ -291,5 +294,6 @@ def test_fill_gaps_and_predict_continuation_run_on_the_rigs_of_rigs_dev(addon, e
     assert take.bones == list(RIGS_DEV[filename].values())
     animated = int(take.animated.sum())  # a glTF clip may leave some bones without keys
     assert animated >= 12
-    assert fill.fill_gaps(armature, scene, method=model).bones == animated
+    filled = fill.fill_gaps(armature, scene, method=model)
+    assert filled.gaps > 0 and filled.bones == (0 if filled.kept_curves else animated)  # kept curves: nothing keyed
     assert fill.predict_continuation(armature, scene, num_frames=10, method=model).bones == animated

@@ -393,7 +393,10 @@ def test_a_model_that_changes_next_to_nothing_leaves_the_takes_curves():
     np.testing.assert_allclose(still.local_quaternions[unknown], curves.motion.local_quaternions[unknown], atol=1e-9)
     evidence = engine.HeldOutEvidence(1.0, 1.0, 2.0, 2.0, 0.5, 0.5, bounds_the_gaps=True, frames=8)
     assert evidence.root_weight(1.0) == 1.0
-    assert evidence.root_weight(engine.SMALLEST_CHANGE) == pytest.approx(0.5)
+    assert evidence.root_weight(2.0 * engine.SMALLEST_CHANGE) == 1.0
+    halfway = (engine.NOTHING_TO_ADD + engine.SMALLEST_CHANGE) / 2
+    assert evidence.root_weight(2.0 * halfway) == pytest.approx(0.5)
+    assert evidence.root_weight(2.0 * engine.NOTHING_TO_ADD) == 0.0
     assert evidence.root_weight(0.0) == 0.0
     assert evidence.root_weight(8.0) == pytest.approx(engine.LARGEST_CHANGE * 2.0 / 8.0)
 

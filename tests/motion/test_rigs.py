@@ -741,7 +741,7 @@ def fill_and_compare(bpy, rig: DrivenRig, clip: Motion, keyed: np.ndarray, metho
 
     before = snapshot(rig.armature)
     report = fill.fill_gaps(rig.armature, scene, method=method)
-    assert report.bones == 21
+    assert report.bones == (0 if report.kept_curves else 21)  # kept curves: nothing keyed
     after = snapshot(rig.armature)
     assert_keys_kept(before, after)
     assert {path.split('"')[1] for path, _ in after} == set(rig.bones)  # bones for no joint are left alone
