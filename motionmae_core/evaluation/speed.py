@@ -322,9 +322,11 @@ def speed_table(
         ]
     lines.append(f"{f'training, windows/s (batch {BATCH_SIZE})':<48}{training:>12.1f}")
     if blender:
-        report = blender_function("time_fill")(model)
-        lines.append(f"{'Blender, fill a 1,000-frame action, s':<48}{report.seconds:>12.2f}")
-        lines.append(f"  ({report.message()}, keys every 10th frame, runtime model)")
+        time_fill = blender_function("time_fill")
+        for name, interpolate in (("runtime model", False), ("Interpolation", True)):
+            report = time_fill(model, interpolate=interpolate)
+            lines.append(f"{f'Blender, 1,000-frame fill, s ({name})':<48}{report.seconds:>12.2f}")
+            lines.append(f"  ({report.message()}, keys every 10th frame)")
     if fill_sizes:
         if fill_model is None:
             raise click.ClickException("the fill scaling needs the shipped model (motionmae_core/weights/*.npz)")

@@ -100,3 +100,5 @@ def test_blender_fill_is_timed_end_to_end(bpy_module):
     report = blender_jobs.time_fill(model, frames=200)
     assert report.gaps == 20 and report.frames == 200 - 21 and report.bones == 21  # keys on 1, 11, ..., 191, 200
     assert report.seconds > 0
+    interpolated = blender_jobs.time_fill(model, frames=200, interpolate=True)
+    assert interpolated.gaps == 20 and interpolated.frames == 200 - 21 and interpolated.bones == 21
