@@ -221,6 +221,10 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
         root_change = np.linalg.norm(root_step[correctable], axis=-1).mean()
         root_weight = evidence.root_weight(root_change)
         pose_weight = evidence.pose_weight(pose_change)
+    elif correctable.any() and curves is not None and not prior_frames:
+        # another body, and no key to hold out: nothing shows that the model beats the curves (as with fewer
+        # than FRAMES_TO_TELL held-out keys; the rig benchmark's 22-frame zombie run keyed every 20: 1.002x)
+        root_weight, pose_weight = 0.0, 0.0
     if curves is None:
         base_roots, base_quaternions = guess_roots, guess_quaternions
     else:

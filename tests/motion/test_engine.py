@@ -524,6 +524,28 @@ def test_on_another_body_a_few_held_out_keys_leave_the_takes_curves():
     assert not np.allclose(own.root_positions[unknown], curves.motion.root_positions[unknown])
 
 
+def test_on_another_body_a_take_with_no_key_to_hold_out_keeps_its_curves():
+    """Two keys, one gap: no key can be held out, so nothing speaks for the model on a body not its own, and
+    the fill is the take's curves (on its own body the model is trusted; without curves, as in Predict
+    Continuation, there is nothing to lean on)."""
+    motion = make_motion(num_frames=40)
+    known = np.zeros((40, 4), dtype=bool)
+    known[[0, 39]] = True
+    model = ShiftingModel(motion.skeleton, step=(0.0, 0.05, 0.0))
+    other_body = Skeleton(motion.skeleton.names, motion.skeleton.parents, 1.5 * motion.skeleton.offsets)
+    rig_take = Motion(other_body, motion.root_positions, motion.local_quaternions, motion.frame_time)
+    assert engine.held_out_evidence(model, rig_take, known, 1.0) is None
+    curves = engine.BezierCurves(rig_take, known)
+    unknown = ~known[:, 0]
+    on_the_rig = engine.fill_motion(rig_take, known, model, curves)
+    np.testing.assert_allclose(on_the_rig.root_positions[unknown], curves.motion.root_positions[unknown])
+    own = engine.fill_motion(motion, known, model, engine.BezierCurves(motion, known))
+    assert not np.allclose(own.root_positions[unknown], curves.motion.root_positions[unknown])
+    without_curves = engine.fill_motion(rig_take, known, model)
+    guess, _ = baselines.first_guess(rig_take.root_positions, rig_take.local_quaternions, known)
+    assert np.abs(without_curves.root_positions - guess)[unknown, 1].max() > 0.01
+
+
 def test_on_another_body_the_share_is_what_the_held_out_frames_make_sure_of():
     """Without the prior, the share of the model's correction is the least-squares estimate less a standard
     error (SURE_ERRORS): held-out frames that agree with each other keep about all of it, the same mean
