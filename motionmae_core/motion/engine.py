@@ -208,32 +208,30 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
         ]
     (root_step, turns), *refill_corrections = corrections
     guess_roots, guess_quaternions = take.roots, take.quaternions
+    corrected_roots = guess_roots + root_step
+    corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
     evidence = _held_out_evidence(motion, known, refills, refill_corrections, prior_frames, curves)
     # the frames the model may change (a take at 60 fps keyed every 5 frames has none: the keys' cubic stays)
     correctable = _correctable(known, scale).any(axis=1)
-    # the shares of the way from the curves to the first guess, and of the model's correction to that
-    root_guess_share, pose_guess_share, root_weight, pose_weight = 1.0, 1.0, 1.0, 1.0
+    root_weight, pose_weight = 1.0, 1.0
     if evidence is not None and correctable.any():
-        corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
         pose_change = _pose_distance(
             motion.skeleton, guess_quaternions[correctable], corrected_quaternions[correctable]
         )
         root_change = np.linalg.norm(root_step[correctable], axis=-1).mean()
-        root_guess_share, pose_guess_share = evidence.root_guess_share, evidence.pose_guess_share
         root_weight = evidence.root_weight(root_change)
         pose_weight = evidence.pose_weight(pose_change)
     elif correctable.any() and curves is not None and not prior_frames:
         # another body, and no key to hold out: nothing shows that the model beats the curves (as with fewer
         # than FRAMES_TO_TELL held-out keys; the rig benchmark's 22-frame zombie run keyed every 20: 1.002x)
-        root_guess_share, pose_guess_share, root_weight, pose_weight = 0.0, 0.0, 0.0, 0.0
+        root_weight, pose_weight = 0.0, 0.0
     if curves is None:
         base_roots, base_quaternions = guess_roots, guess_quaternions
     else:
         base_roots, base_quaternions = curves.motion.root_positions, curves.motion.local_quaternions
-    filled_roots = base_roots + root_guess_share * (guess_roots - base_roots) + root_weight * root_step
-    towards_the_guess = rotations.quaternion_slerp(base_quaternions, guess_quaternions, pose_guess_share)
-    turns = rotations.axis_angle_to_quaternion(pose_weight * rotations.quaternion_to_axis_angle(turns))
-    return filled_roots, rotations.quaternion_multiply(towards_the_guess, turns)
+    filled_roots = base_roots + root_weight * (corrected_roots - base_roots)
+    filled_quaternions = rotations.quaternion_slerp(base_quaternions, corrected_quaternions, pose_weight)
+    return filled_roots, filled_quaternions
 
 
 def model_correction(
@@ -496,10 +494,6 @@ class HeldOutEvidence:
     # anywhere in the take's own gaps
     bounds_the_gaps: bool
     frames: int  # held-out keyed frames
-    # the share of the way from the curves through the keys left to the first guess there that came closest
-    # to the held-out keys (1 without curves: the guess is what the model's correction is weighed against)
-    root_guess_share: float = 1.0
-    pose_guess_share: float = 1.0
 
     def root_weight(self, mean_change: float) -> float:
         return self._capped(self.root_share, self.root_guess_error, mean_change)
@@ -574,29 +568,20 @@ def _held_out_evidence(motion: Motion, known: np.ndarray, refills, corrections, 
         _held_out_errors(motion, refill, correction, curves)
         for refill, correction in zip(refills, corrections, strict=True)
     ]
-    root_error, root_to_guess, root_correction, pose_error, pose_to_guess, pose_correction, distance = (
+    root_error, root_correction, root_miss, pose_error, pose_correction, pose_miss, distance = (
         np.concatenate(values) for values in zip(*parts, strict=True)
     )
-    frames = len(distance)
-    # first the way from the curves to the first guess (which is no model's, so it earns no prior), then the
-    # model's correction to what is left
-    root_guess_share = _least_squares_share(root_error, root_to_guess, frames, 0.0) if curves else 1.0
-    pose_guess_share = _least_squares_share(pose_error, pose_to_guess, frames, 0.0) if curves else 1.0
-    root_left, pose_left = root_error - root_guess_share * root_to_guess, pose_error - pose_guess_share * pose_to_guess
-    root_share = _least_squares_share(root_left, root_correction, frames, prior_frames)
-    pose_share = _least_squares_share(pose_left, pose_correction, frames, prior_frames)
-    root_miss, pose_miss = root_error - root_to_guess, pose_error - pose_to_guess  # the first guess's
+    root_share = _least_squares_share(root_error, root_correction, len(distance), prior_frames)
+    pose_share = _least_squares_share(pose_error, pose_correction, len(distance), prior_frames)
     return HeldOutEvidence(
         root_share=root_share,
         pose_share=pose_share,
         root_guess_error=float(np.linalg.norm(root_miss, axis=-1).mean()),
         pose_guess_error=float(np.linalg.norm(pose_miss, axis=(-2, -1)).mean()),
-        root_miss_left=_miss_left(root_left, root_correction, root_share),
-        pose_miss_left=_miss_left(pose_left, pose_correction, pose_share),
+        root_miss_left=_miss_left(root_error, root_correction, root_share),
+        pose_miss_left=_miss_left(pose_error, pose_correction, pose_share),
         bounds_the_gaps=bool(np.median(distance) >= _gap_lengths(~known).max() / 2),
-        frames=frames,
-        root_guess_share=root_guess_share,
-        pose_guess_share=pose_guess_share,
+        frames=len(distance),
     )
 
 
@@ -625,14 +610,15 @@ def _held_out_frames(known: np.ndarray, window: int, scale: float) -> tuple[np.n
 
 
 def _held_out_errors(motion: Motion, refill: _HeldOutRefill, correction, curves: Curves | None):
-    """At the keys a refill left out, for the root (N, 3) and the pose (N, J, 3): the miss of the curves
-    through the keys left (of the first guess, without curves), the way from those curves to the first
-    guess, and the model's correction to the guess; and each key's distance from the nearest kept key."""
+    """At the keys a refill left out, for the root (N, 3) and the pose (N, J, 3): the miss of what the
+    model's fill is weighed against (the curves through the keys left, or the first guess), the way from
+    that to the model's fill, and the first guess's miss; and each key's distance from the nearest kept key."""
     step, turns = correction
     held_out, guess = refill.held_out, refill.plan.take
     true_roots = motion.root_positions[refill.frames][held_out]
     true_quaternions = motion.local_quaternions[refill.frames][held_out]
     guess_roots, guess_quaternions = guess.roots[held_out], guess.quaternions[held_out]
+    model_roots = guess_roots + step[held_out]
     model_quaternions = rotations.quaternion_multiply(guess_quaternions, turns[held_out])
     if curves is None:
         base_roots, base_quaternions = guess_roots, guess_quaternions
@@ -645,11 +631,11 @@ def _held_out_errors(motion: Motion, refill: _HeldOutRefill, correction, curves:
     guess_pose, true_pose, model_pose, base_pose = np.split(poses, 4)
     return (
         true_roots - base_roots,
-        guess_roots - base_roots,
-        step[held_out],
+        model_roots - base_roots,
+        true_roots - guess_roots,
         true_pose - base_pose,
-        guess_pose - base_pose,
-        model_pose - guess_pose,
+        model_pose - base_pose,
+        true_pose - guess_pose,
         refill.distance[held_out],
     )
 

@@ -380,45 +380,17 @@ def test_on_another_body_the_fill_eases_onto_the_keys_the_slower_the_less_it_gai
     np.testing.assert_allclose(rig_lift[mid_gap], evidence.root_share * 0.1 * 5 / ramp, rtol=0.05)
 
 
-class LiftedCurves:
-    """Curves that pass through the keys and lie 0.3 above the take everywhere else: worse than its first guess."""
-
-    def __init__(self, take, known):
-        self.take = take
-        self.motion = self.through(slice(None), known)
-
-    def through(self, frames, known):
-        lift = np.where(known[:, :1], 0.0, 0.3) * [0.0, 1.0, 0.0]
-        take = self.take
-        return Motion(take.skeleton, take.root_positions[frames] + lift, take.local_quaternions[frames], 1 / 30)
-
-
-def test_where_the_first_guess_beats_the_curves_on_the_held_out_keys_the_fill_takes_it():
-    """The curves miss every held-out key by 0.3 and the first guess (the engine's cubic) hits them: the fill
-    is the first guess with the model's correction, here none, on another body as on the model's own."""
-    motion = make_motion(num_frames=170)
-    walk = Motion(
-        motion.skeleton, np.arange(170)[:, None] * [2.5, 0.0, 0.0] + [0.0, 90.0, 0.0], motion.local_quaternions, 1 / 30
-    )
-    known = every_kth_frame(170, 4, 10)
-    guess, _ = baselines.first_guess(walk.root_positions, walk.local_quaternions, known)
-    other_body = Skeleton(motion.skeleton.names, motion.skeleton.parents, 1.5 * motion.skeleton.offsets)
-    for take in (walk, Motion(other_body, walk.root_positions, walk.local_quaternions, 1 / 30)):
-        filled = engine.fill_motion(take, known, EchoModel(motion.skeleton), LiftedCurves(take, known))
-        np.testing.assert_allclose(filled.root_positions, guess, atol=1e-9)
-
-
 def test_a_model_that_changes_next_to_nothing_leaves_the_takes_curves():
-    """A model whose change is a sliver of what the first guess misses by at the held-out keys (NOTHING_TO_ADD)
-    has nothing to add: none of it is kept, the fill is what a model that changes nothing gives (the curves,
-    as far as the first guess does not beat them); a change of half the guess's miss is kept whole."""
+    """A model whose change is a sliver of what the first guess misses by at the held-out keys (SMALLEST_CHANGE)
+    has nothing to add: the fill keeps the curves the keys already have, not the guess the model left as it
+    was; a change of half the guess's miss is kept whole."""
     motion = make_motion(num_frames=170)
     known = every_kth_frame(170, 4, 10)
     curves = engine.BezierCurves(motion, known)
+    unknown = ~known[:, 0]
     still = engine.fill_motion(motion, known, ShiftingModel(motion.skeleton, step=(0.0, 1e-6, 0.0)), curves)
-    unchanged = engine.fill_motion(motion, known, EchoModel(motion.skeleton), curves)
-    np.testing.assert_allclose(still.root_positions, unchanged.root_positions, atol=1e-12)
-    np.testing.assert_allclose(still.local_quaternions, unchanged.local_quaternions, atol=1e-12)
+    np.testing.assert_allclose(still.root_positions[unknown], curves.motion.root_positions[unknown], atol=1e-4)
+    np.testing.assert_allclose(still.local_quaternions[unknown], curves.motion.local_quaternions[unknown], atol=1e-9)
     evidence = engine.HeldOutEvidence(1.0, 1.0, 2.0, 2.0, 0.5, 0.5, bounds_the_gaps=True, frames=8)
     assert evidence.root_weight(1.0) == 1.0
     assert evidence.root_weight(2.0 * engine.SMALLEST_CHANGE) == 1.0
