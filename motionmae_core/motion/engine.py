@@ -200,8 +200,9 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
     plans = [plan] + [refill.plan for refill in refills]
     corrections = _corrections(model, plans, scale, progress)
     prior_frames = _prior_frames(model, motion)
+    bases = _curves_at_held_out_keys(refills, curves)
     if not prior_frames:  # another body
-        ramp_frames = _ramp_frames(motion, known, refills, corrections[1:], scale, curves)
+        ramp_frames = _ramp_frames(motion, known, refills, corrections[1:], scale, bases)
         corrections = [
             ramped_from_the_keys(*change, planned.take.known, scale, ramp_frames)
             for change, planned in zip(corrections, plans, strict=True)
@@ -210,7 +211,7 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
     guess_roots, guess_quaternions = take.roots, take.quaternions
     corrected_roots = guess_roots + root_step
     corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
-    evidence = _held_out_evidence(motion, known, refills, refill_corrections, prior_frames, curves)
+    evidence = _held_out_evidence(motion, known, refills, refill_corrections, prior_frames, bases)
     # the frames the model may change (a take at 60 fps keyed every 5 frames has none: the keys' cubic stays)
     correctable = _correctable(known, scale).any(axis=1)
     root_weight, pose_weight = 1.0, 1.0
@@ -290,7 +291,7 @@ SHORTEST_KEY_RAMP = 2.0
 LONGEST_KEY_RAMP = 20.0
 
 
-def _ramp_frames(motion: Motion, known: np.ndarray, refills, refill_corrections, scale: float, curves):
+def _ramp_frames(motion: Motion, known: np.ndarray, refills, refill_corrections, scale: float, bases):
     """(root, pose): the frames over which the model's corrections to the root and to the pose grow from the
     keys on another body, from how much its corrections, eased in over SHORTEST_KEY_RAMP frames, gain on
     the held-out keys (LONGEST_KEY_RAMP where none can be held out)."""
@@ -298,7 +299,7 @@ def _ramp_frames(motion: Motion, known: np.ndarray, refills, refill_corrections,
         ramped_from_the_keys(*change, refill.plan.take.known, scale, (SHORTEST_KEY_RAMP, SHORTEST_KEY_RAMP))
         for change, refill in zip(refill_corrections, refills, strict=True)
     ]
-    evidence = _held_out_evidence(motion, known, refills, eased, 0.0, curves)
+    evidence = _held_out_evidence(motion, known, refills, eased, 0.0, bases)
     if evidence is None:
         return LONGEST_KEY_RAMP, LONGEST_KEY_RAMP
     return tuple(
@@ -561,12 +562,26 @@ def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) ->
     return refills
 
 
-def _held_out_evidence(motion: Motion, known: np.ndarray, refills, corrections, prior_frames: float, curves=None):
+def _curves_at_held_out_keys(refills, curves: Curves | None):
+    """Per refill, the take's curves through the keys it kept, at the keys it left out: (roots (N, 3),
+    quaternions (N, J, 4)); None without curves (the first guess is what the model is weighed against)."""
+    if curves is None:
+        return None
+    bases = []
+    for refill in refills:
+        thinned = curves.through(refill.frames, refill.plan.take.known)
+        bases.append((thinned.root_positions[refill.held_out], thinned.local_quaternions[refill.held_out]))
+    return bases
+
+
+def _held_out_evidence(motion: Motion, known: np.ndarray, refills, corrections, prior_frames: float, bases=None):
+    """The evidence of the refills' corrections; ``bases`` (:func:`_curves_at_held_out_keys`) what they are
+    weighed against, the first guess where None."""
     if not refills:
         return None
     parts = [
-        _held_out_errors(motion, refill, correction, curves)
-        for refill, correction in zip(refills, corrections, strict=True)
+        _held_out_errors(motion, refill, correction, None if bases is None else bases[index])
+        for index, (refill, correction) in enumerate(zip(refills, corrections, strict=True))
     ]
     root_error, root_correction, root_miss, pose_error, pose_correction, pose_miss, distance = (
         np.concatenate(values) for values in zip(*parts, strict=True)
@@ -609,10 +624,11 @@ def _held_out_frames(known: np.ndarray, window: int, scale: float) -> tuple[np.n
     return held_out, distance
 
 
-def _held_out_errors(motion: Motion, refill: _HeldOutRefill, correction, curves: Curves | None):
+def _held_out_errors(motion: Motion, refill: _HeldOutRefill, correction, base):
     """At the keys a refill left out, for the root (N, 3) and the pose (N, J, 3): the miss of what the
-    model's fill is weighed against (the curves through the keys left, or the first guess), the way from
-    that to the model's fill, and the first guess's miss; and each key's distance from the nearest kept key."""
+    model's fill is weighed against (``base``, the curves through the keys left as (roots, quaternions) there,
+    or, where None, the first guess), the way from that to the model's fill, and the first guess's miss; and
+    each key's distance from the nearest kept key."""
     step, turns = correction
     held_out, guess = refill.held_out, refill.plan.take
     true_roots = motion.root_positions[refill.frames][held_out]
@@ -620,11 +636,7 @@ def _held_out_errors(motion: Motion, refill: _HeldOutRefill, correction, curves:
     guess_roots, guess_quaternions = guess.roots[held_out], guess.quaternions[held_out]
     model_roots = guess_roots + step[held_out]
     model_quaternions = rotations.quaternion_multiply(guess_quaternions, turns[held_out])
-    if curves is None:
-        base_roots, base_quaternions = guess_roots, guess_quaternions
-    else:
-        thinned = curves.through(refill.frames, guess.known)
-        base_roots, base_quaternions = thinned.root_positions[held_out], thinned.local_quaternions[held_out]
+    base_roots, base_quaternions = (guess_roots, guess_quaternions) if base is None else base
     poses = _pose(
         motion.skeleton, np.concatenate([guess_quaternions, true_quaternions, model_quaternions, base_quaternions])
     )

@@ -127,7 +127,7 @@ class RigCurves:
                 for bone, (rotation, location) in take.chain_poses.items()
             },
         )
-        return _motions(part, _bone_poses(part))[1]
+        return _motions(part, _bone_poses(part)[1:])[0]  # the curves' poses alone
 
 
 def model_motion(take: RigTake) -> tuple[Motion, RigCurves]:
