@@ -1,0 +1,87 @@
+"""A published protocol (BN2-MIB / BN2-KEYS, docs/benchmark.md) scored on each content of a Bandai-Namco test split.
+
+    .venv/bin/python scripts/bench_by_content.py --data BN1_DIR [--protocol mib|keys] [--model M.npz|M.pt ...]
+
+The aggregate hides where a model generalises: each test content is scored apart, through ``motionmae bench``'s own
+``run_benchmark`` on a folder that links every train file (the L2P statistics are the whole split's) and that
+content's test files. Prints L2P per content for interpolation, the engine's first guess (the cubic through the
+keys that the model corrects: what the engine gives where it turns the model down and no curves are given) and
+each model through the engine, each over interpolation's. Found with it (session 18, docs/results/bn1_by_content.txt):
+on Bandai-Namco-1's test contents, which no training file holds, the shipped model is far better than
+interpolation and its own first guess on walk-left (whose mirror image, walk-right, it was trained on) and worse
+than both on byebye and kick.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import re
+import tempfile
+from pathlib import Path
+
+from motionmae_core import runtime
+from motionmae_core.data import windows
+from motionmae_core.evaluation import benchmark
+from motionmae_core.evaluation.provenance import provenance_line
+from motionmae_core.motion import baselines
+
+FIRST_GUESS = "first_guess"
+
+
+def load(path: str):
+    if path.endswith(".pt"):
+        from motionmae_core.model import checkpoint  # torch only for a checkpoint
+
+        return checkpoint.load_model(path).eval()
+    return runtime.load_model(path)
+
+
+def files_by_test_content(data_dir: Path, dataset: str) -> tuple[list[Path], dict[str, list[Path]]]:
+    train, test = [], collections.defaultdict(list)
+    for path in sorted(data_dir.glob("*.bvh")):
+        if windows.split_of(path.name, dataset) == "train":
+            train.append(path)
+        else:
+            test[re.match(r"dataset-\d_([^_]+)_", path.name).group(1)].append(path)
+    return train, dict(test)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--data", required=True, type=Path, help="A Bandai-Namco-1 or -2 folder of BVH files.")
+    parser.add_argument("--protocol", choices=("mib", "keys"), default="mib")
+    parser.add_argument(
+        "--model",
+        action="append",
+        metavar="FILE",
+        help="Weights (.npz) or a checkpoint (.pt); default: the shipped one.",
+    )
+    args = parser.parse_args()
+    dataset = windows.dataset_of(args.data)
+    models = {Path(path).stem: load(path) for path in args.model or [str(runtime.shipped_model_path())]}
+    methods = {FIRST_GUESS: lambda roots, rotations, known, skeleton: baselines.first_guess(roots, rotations, known)}
+    methods.update({name: benchmark.engine_method(model) for name, model in models.items()})
+    train, test = files_by_test_content(args.data, dataset)
+    column = "n" if args.protocol == "mib" else "k"
+    print(f"{args.data} ({dataset}), {args.protocol} protocol, L2P per test content (method / interpolation)")
+    print(provenance_line())
+    for content, files in test.items():
+        with tempfile.TemporaryDirectory() as folder:
+            for path in train + files:
+                (Path(folder) / path.name).symlink_to(path.resolve())
+            result = benchmark.run_benchmark(folder, args.protocol, methods, dataset, cache_dir=folder, progress=False)
+        scores = result.scores
+        labels = list(scores["interpolation"]["l2p"])
+        print(f"\n{content}: {len(files)} files, {result.num_windows} windows")
+        print(f"{'':24}" + "".join(f"{column}={label:<14}" for label in labels))
+        for name in ("interpolation", *methods):
+            cells = []
+            for label in labels:
+                value, reference = scores[name]["l2p"][label], scores["interpolation"]["l2p"][label]
+                cells.append(f"{value:.3f} ({value / reference:.2f}x)".ljust(16))
+            print(f"{name:<24}" + "".join(cells))
+
+
+if __name__ == "__main__":
+    main()
