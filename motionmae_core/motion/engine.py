@@ -199,6 +199,9 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
     refills = _held_out_refills(model, motion, known, scale)
     plans = [plan] + [refill.plan for refill in refills]
     corrections = _corrections(model, plans, scale, progress)
+    in_proportion = _proportion_weight(
+        _change_ratio(motion.skeleton, known, take, corrections[0][1], refills, corrections[1:], scale)
+    )
     prior_frames = _prior_frames(model, motion)
     bases = _curves_at_held_out_keys(refills, curves)
     if not prior_frames:  # another body
@@ -220,8 +223,8 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
             motion.skeleton, guess_quaternions[correctable], corrected_quaternions[correctable]
         )
         root_change = np.linalg.norm(root_step[correctable], axis=-1).mean()
-        root_weight = evidence.root_weight(root_change)
-        pose_weight = evidence.pose_weight(pose_change)
+        root_weight = in_proportion * evidence.root_weight(root_change)
+        pose_weight = in_proportion * evidence.pose_weight(pose_change)
     elif correctable.any() and curves is not None and not prior_frames:
         # another body, and no key to hold out: nothing shows that the model beats the curves (as with fewer
         # than FRAMES_TO_TELL held-out keys; the rig benchmark's 22-frame zombie run keyed every 20: 1.002x)
@@ -463,6 +466,56 @@ SURE_ERRORS = 2.0
 LARGEST_CHANGE = 2.0
 SMALLEST_CHANGE = 0.05
 NOTHING_TO_ADD = 0.02
+
+
+# Where the keys lie twice as close, the first guess misses the motion by a fraction of what it misses with
+# every other key left out, and a model that knows the motion changes the pose by a like fraction of its change
+# to the thinned take (mean change per frame: 0.18-0.51 on Bandai-Namco-2's walks and runs keyed every 5 and 10
+# frames, medians over its test windows); one that changes it about as much either way invents motion rather
+# than correcting the guess (0.61-0.99 on its waves and raised hands, and on Bandai-Namco-1's byebye and kick,
+# contents it was not trained on, where its fill was worse than the guess alone, root and pose). The model's
+# weights go from whole at a ratio of PROPORTIONATE_CHANGE to none at UNCHANGED_BY_KEYS. Told only where the
+# thinned take's gaps are at most PROPORTION_GAP frames of the model's rate: beyond, the guess's miss hardly
+# grows with the gap (keyed every 20 frames, the walks' ratio is 0.75, the runs' 1.04).
+PROPORTIONATE_CHANGE = 0.55
+UNCHANGED_BY_KEYS = 0.7
+PROPORTION_GAP = 30
+
+
+def _change_ratio(skeleton: Skeleton, known, take: _Guess, turns, refills, refill_corrections, scale: float):
+    """The model's mean change to the pose per frame of the take that lacks a key, over its mean change per such
+    frame of the refills' thinned takes, on the frames the refills cover (None where a thinned take has a gap
+    longer than PROPORTION_GAP frames of the model's rate, or where the model changes no pose there)."""
+    take_changes, thinned_changes = [], []
+    for refill, (_, refill_turns) in zip(refills, refill_corrections, strict=True):
+        thinned = refill.plan.take
+        if _gap_lengths(~thinned.known).max() > PROPORTION_GAP * scale:
+            return None
+        thinned_changes.append(_pose_changes(skeleton, thinned.quaternions, refill_turns, ~thinned.known.all(axis=1)))
+        frames = refill.frames
+        take_changes.append(
+            _pose_changes(skeleton, take.quaternions[frames], turns[frames], ~known[frames].all(axis=1))
+        )
+    if not thinned_changes:
+        return None
+    thinned_change, take_change = (np.concatenate(changes) for changes in (thinned_changes, take_changes))
+    if not thinned_change.size or thinned_change.mean() < 1e-9:
+        return None
+    return float(take_change.mean()) / float(thinned_change.mean()) if take_change.size else 0.0
+
+
+def _proportion_weight(change_ratio: float | None) -> float:
+    """1 up to PROPORTIONATE_CHANGE, falling to 0 at UNCHANGED_BY_KEYS (1 where the ratio cannot be told)."""
+    if change_ratio is None:
+        return 1.0
+    return float(np.clip((UNCHANGED_BY_KEYS - change_ratio) / (UNCHANGED_BY_KEYS - PROPORTIONATE_CHANGE), 0.0, 1.0))
+
+
+def _pose_changes(skeleton: Skeleton, quaternions: np.ndarray, turns: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """(N,) per frame of ``frames``, how far the joints (relative to the root) move when the turns are applied."""
+    before = _pose(skeleton, quaternions[frames])
+    after = _pose(skeleton, rotations.quaternion_multiply(quaternions[frames], turns[frames]))
+    return np.linalg.norm(after - before, axis=(-2, -1))
 
 
 def held_out_keys(known: np.ndarray, longest_gap: float) -> np.ndarray:

@@ -98,7 +98,9 @@ def test_blender_fill_is_timed_end_to_end(bpy_module):
     from blender_addon import blender_jobs
 
     report = blender_jobs.time_fill(model, frames=200)
-    assert report.gaps == 20 and report.frames == 200 - 21 and report.bones == 21  # keys on 1, 11, ..., 191, 200
+    # keys on 1, 11, ..., 191, 200; an untrained model changes the take as much as the take with every other key
+    # left out, which the engine takes for invented motion: it keeps the curves and keys nothing
+    assert report.gaps == 20 and report.kept_curves and report.frames == report.bones == 0
     assert report.seconds > 0
     interpolated = blender_jobs.time_fill(model, frames=200, interpolate=True)
     assert interpolated.gaps == 20 and interpolated.frames == 200 - 21 and interpolated.bones == 21

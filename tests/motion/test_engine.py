@@ -560,3 +560,51 @@ def test_on_another_body_the_share_is_what_the_held_out_frames_make_sure_of():
     assert unsure < 0.5 * sure
     # the prior of the model's own body draws the same scattered evidence towards 1 instead
     assert engine._least_squares_share(scattered, correction, 12, engine.PRIOR_HELD_OUT_FRAMES) > 0.8
+
+
+class TurningModel(EchoModel):
+    """Turns the spine about x at every hidden frame, by ``angle`` times a power of the frame's distance from
+    the nearest key: power 0 changes a take keyed every 10 frames as much as it with every other key left out
+    (it invents motion), power 2 far less (its change shrinks with the gaps, as a first guess's miss does)."""
+
+    def __init__(self, skeleton, angle, power, joint=1):
+        super().__init__(skeleton)
+        self.angle, self.power, self.joint = angle, power, joint
+
+    def complete(self, root_positions, local_quaternions, known):
+        roots, quaternions = super().complete(root_positions, local_quaternions, known)
+        for window in range(len(known)):
+            distance = engine._frames_to_nearest_key(known[window][:, self.joint : self.joint + 1])[:, 0]
+            angles = self.angle * distance.astype(float) ** self.power
+            turn = rotations.axis_angle_to_quaternion(np.stack([angles, 0 * angles, 0 * angles], -1))
+            quaternions[window, :, self.joint] = rotations.quaternion_multiply(turn, quaternions[window, :, self.joint])
+        return roots, quaternions
+
+
+def test_a_model_that_changes_dense_keys_as_much_as_sparse_ones_leaves_the_first_guess(monkeypatch):
+    """Keys twice as close leave the first guess a fraction of its miss; a model that changes the pose as much
+    either way is inventing motion (Bandai-Namco-1's byebye and kick, which it was not trained on), and the fill
+    is the guess, root and pose, even where the held-out keys would have kept some of its change. A model whose
+    change shrinks with the gaps keeps its weights."""
+    motion = make_motion(num_frames=170)
+    known = every_kth_frame(170, 4, 10)
+    # the keys that the held-out check leaves out (10, 30, ...) turned as the inventing model turns, so that
+    # they speak for it
+    held_out = engine.held_out_keys(known, 63)
+    turn = rotations.axis_angle_to_quaternion(np.array([0.05, 0.0, 0.0]))
+    quaternions = motion.local_quaternions.copy()
+    quaternions[held_out, 1] = rotations.quaternion_multiply(turn, quaternions[held_out, 1])
+    motion = Motion(motion.skeleton, motion.root_positions, quaternions, motion.frame_time)
+    guess_roots, guess_quaternions = baselines.first_guess(motion.root_positions, motion.local_quaternions, known)
+    inventing = engine.fill_motion(motion, known, TurningModel(motion.skeleton, angle=0.05, power=0))
+    np.testing.assert_allclose(inventing.local_quaternions, guess_quaternions, atol=1e-12)
+    np.testing.assert_allclose(inventing.root_positions, guess_roots, atol=1e-12)
+    proportionate = engine.fill_motion(motion, known, TurningModel(motion.skeleton, angle=0.002, power=2))
+
+    monkeypatch.setattr(engine, "UNCHANGED_BY_KEYS", 100.0)  # the ratio no longer turns the model down
+    monkeypatch.setattr(engine, "PROPORTIONATE_CHANGE", 99.0)
+    unchecked = engine.fill_motion(motion, known, TurningModel(motion.skeleton, angle=0.05, power=0))
+    assert np.abs(unchecked.local_quaternions - guess_quaternions).max() > 1e-3
+    unchecked = engine.fill_motion(motion, known, TurningModel(motion.skeleton, angle=0.002, power=2))
+    np.testing.assert_array_equal(proportionate.local_quaternions, unchecked.local_quaternions)
+    assert np.abs(proportionate.local_quaternions - guess_quaternions).max() > 1e-4

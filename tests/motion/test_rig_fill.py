@@ -8,7 +8,7 @@ import pytest
 
 from motionmae_core.motion import engine, fcurves, retarget, rig_fill, rotations
 from motionmae_core.motion.skeleton import Skeleton
-from tests.motion.test_engine import EchoModel, ShiftingModel
+from tests.motion.test_engine import EchoModel, ShiftingModel, TurningModel
 
 FRAMES = 31
 MODES = ("QUATERNION", "XYZ", "AXIS_ANGLE")  # a bone in each kind of Blender rotation mode
@@ -108,15 +108,6 @@ def test_a_continuation_keys_the_frames_after_the_last_key():
         rig_fill.predict_continuation(take, "interpolation", 6, np.zeros(3, dtype=bool))
 
 
-class TurningModel(EchoModel):
-    """Turns every hidden joint by a tenth of a radian about X: a model with something to change."""
-
-    def complete(self, root_positions, local_quaternions, known):
-        roots, quaternions = super().complete(root_positions, local_quaternions, known)
-        turn = rotations.axis_angle_to_quaternion(np.array([0.1, 0.0, 0.0]))
-        return roots, np.where(known[..., None], quaternions, rotations.quaternion_multiply(quaternions, turn))
-
-
 def test_a_fill_that_keeps_the_takes_curves_says_so():
     """A model of another body, on a take with two keys to hold out (FRAMES_TO_TELL): the fill writes the
     take's own curves, and says so (the add-on's report); the model of the take's own body is trusted."""
@@ -128,7 +119,8 @@ def test_a_fill_that_keeps_the_takes_curves_says_so():
     assert kept.kept_curves
     _, curves = rig_fill.model_motion(take)
     np.testing.assert_allclose(kept.motion.root_positions, curves.motion.root_positions, atol=1e-12)
-    trusted = rig_fill.fill_gaps(take, TurningModel(skeleton), in_scope, writable)
+    # a change that grows with the distance from the keys, as a first guess's miss does
+    trusted = rig_fill.fill_gaps(take, TurningModel(skeleton, angle=0.01, power=2), in_scope, writable)
     assert not trusted.kept_curves
     assert not rig_fill.fill_gaps(take, "interpolation", in_scope, writable).kept_curves
 
