@@ -199,9 +199,6 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
     refills = _held_out_refills(model, motion, known, scale)
     plans = [plan] + [refill.plan for refill in refills]
     corrections = _corrections(model, plans, scale, progress)
-    in_proportion = _proportion_weight(
-        _change_ratio(motion.skeleton, known, take, corrections[0][1], refills, corrections[1:], scale)
-    )
     prior_frames = _prior_frames(model, motion)
     bases = _curves_at_held_out_keys(refills, curves)
     if not prior_frames:  # another body
@@ -211,6 +208,9 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
             for change, planned in zip(corrections, plans, strict=True)
         ]
     (root_step, turns), *refill_corrections = corrections
+    in_proportion = _proportion_weight(
+        _change_ratio(motion.skeleton, known, take, turns, refills, refill_corrections, scale)
+    )
     guess_roots, guess_quaternions = take.roots, take.quaternions
     corrected_roots = guess_roots + root_step
     corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
@@ -476,7 +476,9 @@ NOTHING_TO_ADD = 0.02
 # contents it was not trained on, where its fill was worse than the guess alone, root and pose). The model's
 # weights go from whole at a ratio of PROPORTIONATE_CHANGE to none at UNCHANGED_BY_KEYS. Told only where the
 # thinned take's gaps are at most PROPORTION_GAP frames of the model's rate: beyond, the guess's miss hardly
-# grows with the gap (keyed every 20 frames, the walks' ratio is 0.75, the runs' 1.04).
+# grows with the gap (keyed every 20 frames, the walks' ratio is 0.75, the runs' 1.04). On another body the
+# changes compared are the ones the fill makes, eased in from the keys (the model's own, before the easing, took
+# four third-party rows of the rig benchmark back to Bezier's: a CMU dance at k = 20 0.80x -> 1.00x).
 PROPORTIONATE_CHANGE = 0.55
 UNCHANGED_BY_KEYS = 0.7
 PROPORTION_GAP = 30
