@@ -470,15 +470,16 @@ NOTHING_TO_ADD = 0.02
 
 # Where the keys lie twice as close, the first guess misses the motion by a fraction of what it misses with
 # every other key left out, and a model that knows the motion changes the pose by a like fraction of its change
-# to the thinned take (mean change per frame: 0.18-0.51 on Bandai-Namco-2's walks and runs keyed every 5 and 10
-# frames, medians over its test windows); one that changes it about as much either way invents motion rather
-# than correcting the guess (0.61-0.99 on its waves and raised hands, and on Bandai-Namco-1's byebye and kick,
-# contents it was not trained on, where its fill was worse than the guess alone, root and pose). The model's
-# weights go from whole at a ratio of PROPORTIONATE_CHANGE to none at UNCHANGED_BY_KEYS. Told only where the
-# thinned take's gaps are at most PROPORTION_GAP frames of the model's rate: beyond, the guess's miss hardly
-# grows with the gap (keyed every 20 frames, the walks' ratio is 0.75, the runs' 1.04). On another body the
-# changes compared are the ones the fill makes, eased in from the keys (the model's own, before the easing, took
-# four third-party rows of the rig benchmark back to Bezier's: a CMU dance at k = 20 0.80x -> 1.00x).
+# to the thinned take (this ratio of mean changes per frame: 0.18-0.48 on Bandai-Namco-2's walks and runs keyed
+# every 5 and 10 frames, 0.22-0.35 on Bandai-Namco-1's walk-left, medians over test windows); one that changes it
+# about as much either way invents motion rather than correcting the guess (0.90-1.00 on Bandai-Namco-2's waves
+# and raised hands, 0.89-0.94 on Bandai-Namco-1's byebye, 0.53-0.61 on its kick: contents it was not trained on,
+# where its fill was worse than the guess alone, root and pose). The model's weights go from whole at a ratio of
+# PROPORTIONATE_CHANGE to none at UNCHANGED_BY_KEYS. Told only where the thinned take's gaps are at most
+# PROPORTION_GAP frames of the model's rate: beyond, the guess's miss hardly grows with the gap (keyed every 20
+# frames, the walks' ratio is about 0.75, the runs' 1.04). On another body the changes compared are the ones the
+# fill makes, eased in from the keys (the model's own, before the easing, took four third-party rows of the rig
+# benchmark back to Bezier's: a CMU dance at k = 20 0.80x -> 1.00x).
 PROPORTIONATE_CHANGE = 0.55
 UNCHANGED_BY_KEYS = 0.7
 PROPORTION_GAP = 30
