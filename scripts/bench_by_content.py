@@ -21,20 +21,13 @@ import tempfile
 from pathlib import Path
 
 from motionmae_core import runtime
+from motionmae_core.app.cli import load_fill_model
 from motionmae_core.data import windows
 from motionmae_core.evaluation import benchmark
 from motionmae_core.evaluation.provenance import provenance_line
 from motionmae_core.motion import baselines
 
 FIRST_GUESS = "first_guess"
-
-
-def load(path: str):
-    if path.endswith(".pt"):
-        from motionmae_core.model import checkpoint  # torch only for a checkpoint
-
-        return checkpoint.load_model(path).eval()
-    return runtime.load_model(path)
 
 
 def files_by_test_content(data_dir: Path, dataset: str) -> tuple[list[Path], dict[str, list[Path]]]:
@@ -59,7 +52,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     dataset = windows.dataset_of(args.data)
-    models = {Path(path).stem: load(path) for path in args.model or [str(runtime.shipped_model_path())]}
+    models = {Path(path).stem: load_fill_model(Path(path)) for path in args.model or [runtime.shipped_model_path()]}
     methods = {FIRST_GUESS: lambda roots, rotations, known, skeleton: baselines.first_guess(roots, rotations, known)}
     methods.update({name: benchmark.engine_method(model) for name, model in models.items()})
     train, test = files_by_test_content(args.data, dataset)

@@ -25,20 +25,13 @@ from pathlib import Path
 import numpy as np
 
 from motionmae_core import runtime
+from motionmae_core.app.cli import load_fill_model
 from motionmae_core.data import windows
 from motionmae_core.motion import baselines, bvh, engine, rotations
 from motionmae_core.motion.skeleton import forward_kinematics_quaternion
 
 WINDOW = 65
 BANDAI_2 = Path("/tmp/motionmae-data/bandai-namco/Bandai-Namco-Research-Motiondataset-2/data")
-
-
-def load(path: str):
-    if path.endswith(".pt"):
-        from motionmae_core.model import checkpoint  # torch only for a checkpoint
-
-        return checkpoint.load_model(path).eval()
-    return runtime.load_model(path)
 
 
 def last_prototype_sizes(model, roots, quaternions, known) -> tuple[float, float]:
@@ -81,7 +74,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.prototypes and not args.model.endswith(".pt"):
         parser.error("--prototypes needs a torch checkpoint (.pt)")
-    model = load(args.model)
+    model = load_fill_model(Path(args.model))
     dataset = windows.dataset_of(args.data)
     files = sorted(p for p in Path(args.data).glob("*.bvh") if windows.split_of(p.name, dataset) == "test")
     results = collections.defaultdict(list)

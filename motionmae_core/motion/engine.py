@@ -208,9 +208,6 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
             for change, planned in zip(corrections, plans, strict=True)
         ]
     (root_step, turns), *refill_corrections = corrections
-    in_proportion = _proportion_weight(
-        _change_ratio(motion.skeleton, known, take, turns, refills, refill_corrections, scale)
-    )
     guess_roots, guess_quaternions = take.roots, take.quaternions
     corrected_roots = guess_roots + root_step
     corrected_quaternions = rotations.quaternion_multiply(guess_quaternions, turns)
@@ -219,12 +216,13 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
     correctable = _correctable(known, scale).any(axis=1)
     root_weight, pose_weight = 1.0, 1.0
     if evidence is not None and correctable.any():
-        pose_change = _pose_distance(
-            motion.skeleton, guess_quaternions[correctable], corrected_quaternions[correctable]
-        )
+        pose_changes = _pose_distances(motion.skeleton, guess_quaternions, corrected_quaternions)
         root_change = np.linalg.norm(root_step[correctable], axis=-1).mean()
+        in_proportion = _proportion_weight(
+            _change_ratio(motion.skeleton, known, pose_changes, refills, refill_corrections, scale)
+        )
         root_weight = in_proportion * evidence.root_weight(root_change)
-        pose_weight = in_proportion * evidence.pose_weight(pose_change)
+        pose_weight = in_proportion * evidence.pose_weight(float(pose_changes[correctable].mean()))
     elif correctable.any() and curves is not None and not prior_frames:
         # another body, and no key to hold out: nothing shows that the model beats the curves (as with fewer
         # than FRAMES_TO_TELL held-out keys; the rig benchmark's 22-frame zombie run keyed every 20: 1.002x)
@@ -485,26 +483,22 @@ UNCHANGED_BY_KEYS = 0.7
 PROPORTION_GAP = 30
 
 
-def _change_ratio(skeleton: Skeleton, known, take: _Guess, turns, refills, refill_corrections, scale: float):
-    """The model's mean change to the pose per frame of the take that lacks a key, over its mean change per such
-    frame of the refills' thinned takes, on the frames the refills cover (None where a thinned take has a gap
-    longer than PROPORTION_GAP frames of the model's rate, or where the model changes no pose there)."""
+def _change_ratio(skeleton: Skeleton, known, pose_changes, refills, refill_corrections, scale: float):
+    """The model's mean change to the pose per frame of the take that lacks a key (``pose_changes`` (T,), per
+    frame of the take), over its mean change per such frame of the refills' thinned takes, on the frames the
+    refills cover (None where a thinned take has a gap longer than PROPORTION_GAP frames of the model's rate,
+    or where the model changes no pose there)."""
     take_changes, thinned_changes = [], []
     for refill, (_, refill_turns) in zip(refills, refill_corrections, strict=True):
         thinned = refill.plan.take
         if _gap_lengths(~thinned.known).max() > PROPORTION_GAP * scale:
             return None
-        thinned_changes.append(_pose_changes(skeleton, thinned.quaternions, refill_turns, ~thinned.known.all(axis=1)))
-        frames = refill.frames
-        take_changes.append(
-            _pose_changes(skeleton, take.quaternions[frames], turns[frames], ~known[frames].all(axis=1))
-        )
-    if not thinned_changes:
-        return None
-    thinned_change, take_change = (np.concatenate(changes) for changes in (thinned_changes, take_changes))
-    if not thinned_change.size or thinned_change.mean() < 1e-9:
-        return None
-    return float(take_change.mean()) / float(thinned_change.mean()) if take_change.size else 0.0
+        lacking = ~thinned.known.all(axis=1)
+        corrected = rotations.quaternion_multiply(thinned.quaternions[lacking], refill_turns[lacking])
+        thinned_changes.append(_pose_distances(skeleton, thinned.quaternions[lacking], corrected))
+        take_changes.append(pose_changes[refill.frames][~known[refill.frames].all(axis=1)])
+    thinned_change, take_change = (float(np.concatenate(changes).mean()) for changes in (thinned_changes, take_changes))
+    return take_change / thinned_change if thinned_change > 1e-9 else None
 
 
 def _proportion_weight(change_ratio: float | None) -> float:
@@ -512,13 +506,6 @@ def _proportion_weight(change_ratio: float | None) -> float:
     if change_ratio is None:
         return 1.0
     return float(np.clip((UNCHANGED_BY_KEYS - change_ratio) / (UNCHANGED_BY_KEYS - PROPORTIONATE_CHANGE), 0.0, 1.0))
-
-
-def _pose_changes(skeleton: Skeleton, quaternions: np.ndarray, turns: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    """(N,) per frame of ``frames``, how far the joints (relative to the root) move when the turns are applied."""
-    before = _pose(skeleton, quaternions[frames])
-    after = _pose(skeleton, rotations.quaternion_multiply(quaternions[frames], turns[frames]))
-    return np.linalg.norm(after - before, axis=(-2, -1))
 
 
 def held_out_keys(known: np.ndarray, longest_gap: float) -> np.ndarray:
@@ -713,9 +700,9 @@ def _pose(skeleton: Skeleton, local_quaternions: np.ndarray) -> np.ndarray:
     return forward_kinematics_quaternion(local_quaternions, np.zeros((len(local_quaternions), 3)), skeleton)[1]
 
 
-def _pose_distance(skeleton: Skeleton, a: np.ndarray, b: np.ndarray) -> float:
-    """Mean per frame of the distance between two poses' joint positions relative to the root."""
-    return float(np.linalg.norm(_pose(skeleton, a) - _pose(skeleton, b), axis=(-2, -1)).mean())
+def _pose_distances(skeleton: Skeleton, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) per frame, the distance between two poses' joint positions relative to the root."""
+    return np.linalg.norm(_pose(skeleton, a) - _pose(skeleton, b), axis=(-2, -1))
 
 
 def _least_squares_share(error: np.ndarray, correction: np.ndarray, num_frames: int, prior_frames: float) -> float:
