@@ -7,8 +7,8 @@
 
 Runs on the ``bpy`` module (or ``blender --background --python-expr`` with
 the add-on on the path), with the shipped model unless ``--model`` names
-another file or ``--interpolation`` asks for interpolation between keys,
-which works on any rig. A BVH file is imported with Blender's own importer.
+another file or ``--interpolation`` asks for spline interpolation between keys
+(the add-on's model-free method), which works on any rig. A BVH file is imported with Blender's own importer.
 The result is saved as a .blend through a temporary file in the target
 folder that is read back and only then renamed into place, so a failed save
 (a full disk) or an interrupted run (SIGTERM) never leaves a broken file or
@@ -60,7 +60,7 @@ def _parser() -> argparse.ArgumentParser:
         method.add_argument(
             "--interpolation",
             action="store_true",
-            help="interpolate between keys instead of the model: works on any rig, no bone map needed",
+            help="spline interpolation between keys instead of the model: works on any rig, no bone map needed",
         )
         command.add_argument("--key-step", type=_positive_int, default=1, help="key every n-th frame only (default 1)")
         command.add_argument("--selected-bones-only", action="store_true", help="write keys on selected bones only")

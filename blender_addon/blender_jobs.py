@@ -70,7 +70,7 @@ def time_fill(model, frames: int = 1000, key_every: int = 10, interpolate: bool 
     """The add-on's report (with its seconds, end to end: read keys, infer with the runtime, write keys where
     the fill does not keep the curves) of filling every gap of a ``frames``-frame action keyed every
     ``key_every`` frames and on its last, with the runtime of the torch ``model`` (its mean pose swinging, the
-    root walking), or with Interpolation (every gap's frames keyed) on the same take."""
+    root walking), or with Spline Interpolation (every gap's frames keyed) on the same take."""
     rng = np.random.default_rng(0)
     skeleton = model.skeleton
     mean_pose = rotations.rotation_6d_to_quaternion(model.rotation_mean.cpu().numpy().astype(np.float64))
@@ -91,6 +91,6 @@ def time_fill(model, frames: int = 1000, key_every: int = 10, interpolate: bool 
         armature = bpy.context.object
         keyed_frames = np.unique(np.append(np.arange(1, frames + 1, key_every), frames))
         keys.keep_keys(keys.action_fcurves(armature), keyed_frames, keys.KeyStyle())
-        return fill.fill_gaps(armature, bpy.context.scene, method="interpolation" if interpolate else runtime_model)
+        return fill.fill_gaps(armature, bpy.context.scene, method="spline" if interpolate else runtime_model)
     finally:
         unregister()

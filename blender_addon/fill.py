@@ -12,8 +12,8 @@ Frames are Blender's integer frames; row t of every array is frame
 
 With a model, the bone map and the rest-pose alignment
 (:func:`motionmae_core.motion.retarget.align_rest_poses`) say how the bones
-drive the model's joints; with interpolation, the armature's own bones are
-the joints.
+drive the model's joints; with spline interpolation (no model), the armature's own bones
+are the joints.
 """
 
 from __future__ import annotations
@@ -60,19 +60,19 @@ class FillReport:
 
 
 def method_name(model_path: str = "") -> str:
-    """What fills the gaps, for the panel: the model file's name, or interpolation without one."""
+    """What fills the gaps, for the panel: the model file's name, or spline interpolation without one."""
     path = Path(model_path) if model_path else runtime.shipped_model_path()
-    return path.name if path is not None else "interpolation"
+    return path.name if path is not None else "spline interpolation"
 
 
 def resolve_method(model_path: str = "", use_model: bool = True):
-    """What the engine fills with: interpolation where the animator chose it; else the model file chosen
-    in the preferences, else the shipped model, else (a build without weights) interpolation."""
+    """What the engine fills with: spline interpolation where the animator chose it; else the model file
+    chosen in the preferences, else the shipped model, else (a build without weights) spline interpolation."""
     if not use_model:
-        return "interpolation"
+        return "spline"
     path = Path(model_path) if model_path else runtime.shipped_model_path()
     if path is None:
-        return "interpolation"
+        return "spline"
     if not path.is_file():
         raise MotionMAEError(f"Model file {path} does not exist; choose another in the add-on's preferences")
     try:
@@ -176,7 +176,7 @@ def _joint_bones(armature, skeleton) -> list[str | None]:
     missing = bone_names.missing_core_joints(skeleton.names, skeleton.parents, bones)
     help_text = (
         "pick their bones in the MotionMAE panel's Bone Map (names such as 'mixamorig:LeftUpLeg', "
-        "'DEF-thigh.L', 'LeftUpLeg' or 'UpperLeg_L' are found by themselves), or choose Interpolation"
+        "'DEF-thigh.L', 'LeftUpLeg' or 'UpperLeg_L' are found by themselves), or choose Spline Interpolation"
     )
     if bones[0] is None:
         others = [name for name in missing if name != skeleton.names[0]]
@@ -206,7 +206,7 @@ def _rotation(pose_bone, channels: keys.Channels, frames: np.ndarray) -> rig_fil
     return rig_fill.BoneRotation(pose_bone.rotation_mode, channels.values(frames))
 
 
-def read_armature_motion(armature, scene, method="interpolation", extra_frames: int = 0) -> ArmatureMotion:
+def read_armature_motion(armature, scene, method="spline", extra_frames: int = 0) -> ArmatureMotion:
     """Reads the armature's keys over the span from its first to its last key, plus ``extra_frames`` after."""
     _check_armature(armature)
     fcurves = keys.action_fcurves(armature)
@@ -407,7 +407,7 @@ def fill_gaps(
     scope="ALL",
     selected_bones_only=False,
     key_step=1,
-    method="interpolation",
+    method="spline",
     style=DEFAULT_STYLE,
     progress: Progress | None = None,
 ) -> FillReport:
@@ -439,7 +439,7 @@ def predict_continuation(
     num_frames,
     selected_bones_only=False,
     key_step=1,
-    method="interpolation",
+    method="spline",
     style=DEFAULT_STYLE,
     progress: Progress | None = None,
 ) -> FillReport:

@@ -8,7 +8,7 @@ class MotionMAEPreferences(bpy.types.AddonPreferences):
 
     model_path: bpy.props.StringProperty(
         name="Model File",
-        description="Exported MotionMAE weights; empty uses the shipped model, or interpolation without one",
+        description="Exported MotionMAE weights; empty uses the shipped model, or spline interpolation without one",
         subtype="FILE_PATH",
         default="",
     )

@@ -16,9 +16,10 @@ class MotionMAESettings(bpy.types.PropertyGroup):
             ),
             (
                 "INTERPOLATION",
-                "Interpolation",
-                "Each bone's rotation interpolated between its keys (SLERP, the root's location linearly); "
-                "works on any rig, no bone map needed; Predict Continuation holds the last pose",
+                "Spline Interpolation",
+                "A cubic through each bone's keys (its rotation, and the root's location), running on through "
+                "a key as the motion does; works on any rig, no bone map needed; Predict Continuation carries "
+                "the last keys' motion on, slowing to a stop",
             ),
         ),
         default="MODEL",

@@ -12,7 +12,8 @@ its first ``--limit-frames`` frames: that is the ground truth. The
 animator's keys are the keys on every k-th frame (and the last), on every
 F-curve, with Bezier, auto-clamped handles. Blender's own curves through them
 (Bezier, and the same keys made linear) are set against the add-on's Fill
-Gaps with the shipped model and with interpolation, run on a copy of the
+Gaps with the shipped model and with the add-on's model-free method (spline
+interpolation, the ``interp`` columns), run on a copy of the
 thinned action exactly as the add-on runs it. A refused fill is recorded with
 its message instead of numbers.
 
@@ -503,7 +504,7 @@ def run_clip(clip: Clip, ks, fill_methods, model, limit_frames: int) -> tuple[li
             action = _thinned_copy(ground_truth, armature, key_frames, "BEZIER")
             try:
                 with _quiet():
-                    fill.fill_gaps(armature, scene, method=model if method == "model" else "interpolation")
+                    fill.fill_gaps(armature, scene, method=model if method == "model" else "spline")
             except fill.MotionMAEError as error:
                 row.results[method] = {"refused": str(error)}
             except Exception as error:  # a crash on some rig is a finding of the benchmark, not its end

@@ -270,7 +270,7 @@ def solve_controls(scene, take: RigifyTake, frames, targets: np.ndarray, progres
         raise RigifyError(
             f"The deform bones of '{armature.name}' do not follow the FK controls "
             f"{', '.join(sorted(not_following))}: switch those limbs to FK (IK-FK at 1.0 in Rigify's "
-            "panel) to fill them, or choose Interpolation"
+            "panel) to fill them, or choose Spline Interpolation"
         )
     rotation_values = [np.array(values[joint]) if joint in values else None for joint in range(len(take.controls))]
     return rotation_values, np.array(locations)

@@ -36,7 +36,25 @@ from . import baselines, fcurves, framing, rotations
 from .framing import REFERENCE_FRAME
 from .skeleton import Motion, Skeleton, forward_kinematics_quaternion
 
-BASELINES = {"interpolation": baselines.interpolate_between_keys, "zero_velocity": baselines.zero_velocity}
+# The rate the first guess's frame counts are in where no model says (Bandai-Namco's, where they were set).
+SPLINE_FRAME_TIME = 1 / 30
+
+
+def _spline(root_positions, local_quaternions, known, frame_time):
+    """The first guess a model corrects, on its own (:func:`.baselines.first_guess`)."""
+    scale = SPLINE_FRAME_TIME / frame_time if frame_time else 1.0
+    return baselines.first_guess(root_positions, local_quaternions, known, scale)
+
+
+# Each baseline: (root positions, local quaternions, known, seconds per frame) -> (root positions, quaternions).
+# "spline" is what the add-on offers without a model: on the rig benchmark's third-party clips 0.76x / 0.79x /
+# 0.90x the error of Blender's Bezier keys at keys every 5 / 10 / 20 frames (medians), where "interpolation"
+# (the LAFAN1 baseline) is 1.15x / 1.06x / 1.00x.
+BASELINES = {
+    "interpolation": lambda roots, quaternions, known, _: baselines.interpolate_between_keys(roots, quaternions, known),
+    "spline": _spline,
+    "zero_velocity": lambda roots, quaternions, known, _: baselines.zero_velocity(roots, quaternions, known),
+}
 WINDOWS_PER_BATCH = 32
 Progress = Callable[[int], None]  # told how many windows a batch of the model has just filled
 
@@ -109,7 +127,9 @@ def fill_motion(
     if isinstance(method, str):
         if method not in BASELINES:
             raise FillError(f"unknown method {method!r}; choose one of {sorted(BASELINES)} or a model")
-        root_positions, local_quaternions = BASELINES[method](motion.root_positions, motion.local_quaternions, known)
+        root_positions, local_quaternions = BASELINES[method](
+            motion.root_positions, motion.local_quaternions, known, motion.frame_time
+        )
     else:
         _check_skeleton(method.skeleton, motion.skeleton)
         root_positions, local_quaternions = _fill_with_model(method, motion, known, curves, progress)

@@ -145,7 +145,8 @@ def test_batch_reads_the_bone_map_saved_in_the_file_or_interpolates(bpy_module, 
     assert "Filled 10 gaps, 90 frames on 21 bones" in result.stdout
     result = run_batch(tmp_path, "fill", unmapped, "-o", tmp_path / "refused.blend")
     assert result.returncode == 1 and not (tmp_path / "refused.blend").exists()
-    assert "core joints UpperLeg_L" in result.stderr and result.stderr.strip().endswith("or choose Interpolation")
+    assert "core joints UpperLeg_L" in result.stderr
+    assert result.stderr.strip().endswith("or choose Spline Interpolation")
     result = run_batch(tmp_path, "fill", unmapped, "-o", tmp_path / "interpolated.blend", "--interpolation")
     assert result.returncode == 0, result.stderr
     assert "Filled 10 gaps, 90 frames on 21 bones" in result.stdout

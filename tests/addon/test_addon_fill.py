@@ -358,7 +358,7 @@ def test_any_rotation_mode_and_quaternion_signs(addon, empty_blend):
 
 def test_a_rig_the_model_does_not_know_asks_for_the_bone_map_or_interpolation(addon, empty_blend, shipped_model):
     """The method choice on a one-bone armature: the model refuses it, changing nothing, and says what
-    to do; Interpolation fills it."""
+    to do; Spline Interpolation fills it, and continues the motion of the last keys, slowing."""
     bpy = empty_blend
     bpy.ops.object.armature_add()
     armature = bpy.context.object
@@ -367,17 +367,22 @@ def test_a_rig_the_model_does_not_know_asks_for_the_bone_map_or_interpolation(ad
         bone.rotation_quaternion = (np.cos(angle / 2), np.sin(angle / 2), 0.0, 0.0)
         bone.keyframe_insert("rotation_quaternion", frame=frame)
     before = snapshot(armature)
-    with pytest.raises(RuntimeError, match=r"No bone of 'Armature' maps .* Bone Map .*, or choose Interpolation"):
+    with pytest.raises(RuntimeError, match=r"No bone of 'Armature' maps .* or choose Spline Interpolation"):
         run_operator(bpy, "fill_gaps", method="MODEL")
-    with pytest.raises(RuntimeError, match=r"Bone Map .*, or choose Interpolation"):
+    with pytest.raises(RuntimeError, match=r"Bone Map .*, or choose Spline Interpolation"):
         run_operator(bpy, "predict_continuation", method="MODEL")
     assert_same_keys(before, snapshot(armature))
     assert run_operator(bpy, "fill_gaps", method="INTERPOLATION") == {"FINISHED"}
     assert run_operator(bpy, "predict_continuation", method="INTERPOLATION", prediction_frames=5) == {"FINISHED"}
     w = fcurves_of(armature).find(quaternion_path("Bone"), index=0)
     assert [point.co[0] for point in w.keyframe_points] == list(range(1, 17))
-    np.testing.assert_allclose(w.evaluate(6), np.cos(0.25), atol=1e-6)  # SLERP halfway: half the angle
-    np.testing.assert_allclose(w.evaluate(16), np.cos(0.5), atol=1e-6)  # the continuation holds the last pose
+    # with no key beyond the two, the spline is the SLERP: halfway, half the angle
+    np.testing.assert_allclose(w.evaluate(6), np.cos(0.25), atol=1e-6)
+    # the continuation turns on the way the keys turn, each frame by less (it holds no pose, nor runs on)
+    angles = 2.0 * np.arccos(np.clip([w.evaluate(frame) for frame in range(11, 17)], -1.0, 1.0))
+    steps = np.diff(angles)
+    assert np.all(steps > 0.0) and np.all(np.diff(steps) < 0.0)
+    assert steps[0] < 0.1 and angles[-1] < 1.0 + 5 * 0.1
 
 
 class _ModelStandIn:
@@ -451,7 +456,7 @@ def test_registers_panel_menus_and_settings(addon, empty_blend):
     methods = settings.bl_rna.properties["method"].enum_items
     assert [(item.identifier, item.name) for item in methods] == [
         ("MODEL", "MotionMAE Model"),
-        ("INTERPOLATION", "Interpolation"),
+        ("INTERPOLATION", "Spline Interpolation"),
     ]
     for operator in (addon.operators.MOTIONMAE_OT_fill_gaps, addon.operators.MOTIONMAE_OT_predict_continuation):
         assert operator.bl_options == {"REGISTER", "UNDO"}  # the whole fill is one undo step
@@ -461,13 +466,13 @@ def test_model_choice(addon, tmp_path):
     from blender_addon import core, fill
 
     if core.runtime.shipped_model_path() is None:
-        assert fill.resolve_method("") == "interpolation" and fill.method_name("") == "interpolation"
+        assert fill.resolve_method("") == "spline" and fill.method_name("") == "spline interpolation"
     else:
         assert fill.resolve_method("").window_length > 0
         assert fill.method_name("") == core.runtime.shipped_model_path().name
-    assert fill.resolve_method("", use_model=False) == "interpolation"
+    assert fill.resolve_method("", use_model=False) == "spline"
     # choosing interpolation needs no model file, not even the one in the preferences
-    assert fill.resolve_method(str(tmp_path / "missing.npz"), use_model=False) == "interpolation"
+    assert fill.resolve_method(str(tmp_path / "missing.npz"), use_model=False) == "spline"
     with pytest.raises(fill.MotionMAEError, match="does not exist"):
         fill.resolve_method(str(tmp_path / "missing.npz"))
     damaged = tmp_path / "damaged.npz"

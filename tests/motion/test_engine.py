@@ -185,6 +185,23 @@ def test_prediction_beyond_the_window_is_refused():
     assert filled.num_frames == 70
 
 
+def test_the_spline_carries_a_motion_on_for_the_same_time_at_any_frame_rate():
+    """The add-on's model-free method: the first guess alone. Beyond the last key its motion slows to a stop
+    in seconds, not in frames: a root moving steadily, keyed for a second, travels about as far after it at 30
+    and at 120 fps (counted in frames, a quarter as far at 120), and less than it would at full speed."""
+    travel = {}
+    for fps in (30, 120):
+        seconds = np.arange(2 * fps + 1) / fps
+        roots = np.stack([seconds, np.zeros_like(seconds), np.zeros_like(seconds)], -1)
+        quaternions = np.tile([1.0, 0.0, 0.0, 0.0], (len(seconds), 1, 1))
+        body = Skeleton(names=("Hips",), parents=[-1], offsets=np.zeros((1, 3)))
+        known = (seconds <= 1.0)[:, None]
+        filled = engine.fill_motion(Motion(body, roots, quaternions, 1 / fps), known, "spline")
+        travel[fps] = filled.root_positions[-1, 0] - 1.0
+    assert travel[120] == pytest.approx(travel[30], rel=0.15)
+    assert 0.0 < travel[30] < 0.5
+
+
 def test_bad_input_is_refused():
     motion = make_motion(num_frames=40)
     with pytest.raises(engine.FillError, match="nothing is keyed"):
@@ -192,7 +209,7 @@ def test_bad_input_is_refused():
     with pytest.raises(engine.FillError, match="shape"):
         engine.fill_motion(motion, np.ones((39, 4), dtype=bool))
     with pytest.raises(engine.FillError, match="unknown method"):
-        engine.fill_motion(motion, np.ones((40, 4), dtype=bool), "spline")
+        engine.fill_motion(motion, np.ones((40, 4), dtype=bool), "bezier")
     other = Skeleton(names=("Hips", "Chest"), parents=[-1, 0], offsets=np.zeros((2, 3)))
     model = EchoModel(other)
     with pytest.raises(engine.FillError, match="missing joints: Chest"):

@@ -815,7 +815,7 @@ def test_too_few_core_joints_are_reported_and_the_bone_map_fixes_it(addon, empty
     before = snapshot(rig.armature)
     with pytest.raises(
         fill.MotionMAEError,
-        match=r"Only 18 of the model's 21 joints .* core joints UpperLeg_L, LowerLeg_L: .*, or choose Interpolation$",
+        match=r"Only 18 of the model's 21 joints .* UpperLeg_L, LowerLeg_L: .* or choose Spline Interpolation$",
     ):
         fill.fill_gaps(rig.armature, bpy.context.scene, method=method)
     after = snapshot(rig.armature)
