@@ -26,7 +26,10 @@ see :func:`body_size`): ``err_*`` is the mean joint
 distance to the ground truth on the frames that hold no key; ``hips_jump``
 the largest one-frame move of the hips, ``accel`` the mean joint
 acceleration (hip heights per frame squared) and ``turns>30`` the number of
-one-frame bone turns over 30 degrees, each also for the ground truth.
+one-frame bone turns over 30 degrees, each also for the ground truth; of those
+turns, ``new`` are the ones in a gap between keys where the ground truth does
+not turn that bone so (a turn of the mocap within a gap, a flip of a bone's axes
+say, is spread over the frames around it by any curve through the keys).
 
 This is benchmark code, not the add-on's: build_addon.py leaves it out of
 the extension.
@@ -434,19 +437,34 @@ def frame_errors(pose: Pose, truth: Pose, hip_height: float) -> np.ndarray:
     return np.linalg.norm(pose.positions - truth.positions, axis=-1).mean(axis=-1) / hip_height
 
 
+def one_frame_turns(pose: Pose) -> np.ndarray:
+    """(T - 1, B) whether each bone turns by more than TURN_DEGREES from one frame to the next."""
+    turns = np.einsum("tbji,tbjk->tbik", pose.rotations[:-1], pose.rotations[1:])
+    cosines = np.clip((np.trace(turns, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    return np.degrees(np.arccos(cosines)) > TURN_DEGREES
+
+
 def motion_metrics(pose: Pose, rig: Rig) -> dict:
     """How the motion moves: the largest one-frame hips move and the mean joint acceleration (hip heights,
     per frame and per frame squared), and the number of one-frame bone turns over TURN_DEGREES."""
     positions = pose.positions / rig.hip_height
     hips_moves = np.linalg.norm(np.diff(positions[:, rig.hips], axis=0), axis=-1)
     acceleration = np.linalg.norm(positions[2:] - 2.0 * positions[1:-1] + positions[:-2], axis=-1)
-    turns = np.einsum("tbji,tbjk->tbik", pose.rotations[:-1], pose.rotations[1:])
-    cosines = np.clip((np.trace(turns, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
     return {
         "hips_jump": float(hips_moves.max()) if len(hips_moves) else 0.0,
         "accel": float(acceleration.mean()) if acceleration.size else 0.0,
-        "turns30": int(np.count_nonzero(np.degrees(np.arccos(cosines)) > TURN_DEGREES)),
+        "turns30": int(one_frame_turns(pose).sum()),
     }
+
+
+def new_turns(pose: Pose, truth: Pose, keyed: np.ndarray) -> int:
+    """The one-frame turns over TURN_DEGREES of a bone in a gap between keys (the steps from one key to the
+    next) where the ground truth has none of that bone."""
+    gap = np.cumsum(keyed)[:-1]  # per step from frame t to t + 1: the keys at or before t
+    truth_turns = one_frame_turns(truth)
+    truth_turns_in_gap = np.zeros((gap.max() + 1, truth_turns.shape[1]), dtype=bool)
+    np.logical_or.at(truth_turns_in_gap, gap, truth_turns)
+    return int((one_frame_turns(pose) & ~truth_turns_in_gap[gap]).sum())
 
 
 # ---------------------------------------------------------------- one clip
@@ -468,7 +486,11 @@ def _thinned_copy(ground_truth, armature, key_frames: np.ndarray, interpolation:
 def _result(pose: Pose, truth: Pose, rig: Rig, keyed: np.ndarray, row: Row, method: str) -> None:
     errors = frame_errors(pose, truth, rig.hip_height)
     row.frame_errors[method] = errors
-    row.results[method] = {"error": float(errors[~keyed].mean()), **motion_metrics(pose, rig)}
+    row.results[method] = {
+        "error": float(errors[~keyed].mean()),
+        **motion_metrics(pose, rig),
+        "new_turns30": new_turns(pose, truth, keyed),
+    }
 
 
 def run_clip(clip: Clip, ks, fill_methods, model, limit_frames: int) -> tuple[list[Row], str | None]:
@@ -531,7 +553,7 @@ COLUMNS = (
     ("model/linear", "model/linear"),
     ("hips_jump", "hips_jump model/gt"),
     ("accel", "accel model/gt"),
-    ("turns", "turns>30 model (gt)"),
+    ("turns", "turns>30 model (gt) new"),
 )
 
 
@@ -551,7 +573,9 @@ def _error_cell(row: Row, method: str, notes: dict) -> str:
 
 def table_cells(row: Row, notes: dict) -> dict:
     model = row.results.get("model", {})
-    turns = "-" if "turns30" not in model else f"{model['turns30']} ({row.ground_truth['turns30']})"
+    turns = "-"
+    if "turns30" in model:
+        turns = f"{model['turns30']} ({row.ground_truth['turns30']}) {model['new_turns30']}"
     return {
         "clip": row.clip.label,
         "k": str(row.k),

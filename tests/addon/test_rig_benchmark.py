@@ -85,3 +85,32 @@ def test_table_summary_and_json(rows):
     assert entry["ratios"]["model/bezier"] == pytest.approx(entry["model"]["error"] / entry["bezier"]["error"])
     assert result["summary"]["10"]["median_model_over_bezier"] == pytest.approx(entry["ratios"]["model/bezier"])
     assert "k=10: median model/bezier" in rig_benchmark.format_summary(result["summary"])
+
+
+def _turning_about_z(angles_degrees) -> np.ndarray:
+    """(T, 1, 3, 3) one bone's rotations about z."""
+    radians = np.radians(np.asarray(angles_degrees, dtype=float))
+    cos, sin, zero, one = np.cos(radians), np.sin(radians), np.zeros_like(radians), np.ones_like(radians)
+    return np.stack(
+        [np.stack([cos, -sin, zero], -1), np.stack([sin, cos, zero], -1), np.stack([zero, zero, one], -1)], -2
+    )[:, None]
+
+
+@pytest.mark.blender
+def test_new_turns_are_those_in_a_gap_where_the_truth_turns_no_such_way(bpy_module):
+    """The mocap flips a bone by 170 degrees from frame 12 to 13, in the gap between keys on frames 10 and
+    20: a fill spreading that flip over four frames turns the bone four times by over 30 degrees, none of
+    them new; a turn of 40 degrees in the next gap, where the mocap holds still, is one new turn."""
+    from blender_addon import rig_benchmark
+
+    frames = 31
+    keyed = np.isin(np.arange(frames), [0, 10, 20, 30])
+    positions = np.zeros((frames, 1, 3))
+    truth_angles = np.where(np.arange(frames) >= 13, 170.0, 0.0)
+    truth = rig_benchmark.Pose(positions, _turning_about_z(truth_angles))
+    spread = np.clip((np.arange(frames) - 11) * 42.5, 0.0, 170.0)
+    spread_and_jump = np.where(np.arange(frames) >= 25, spread + 40.0, spread)
+    for angles, turns, new in ((truth_angles, 1, 0), (spread, 4, 0), (spread_and_jump, 5, 1)):
+        pose = rig_benchmark.Pose(positions, _turning_about_z(angles))
+        assert int(rig_benchmark.one_frame_turns(pose).sum()) == turns
+        assert rig_benchmark.new_turns(pose, truth, keyed) == new
