@@ -220,7 +220,7 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
     plans = [plan] + [refill.plan for refill in refills]
     corrections = _corrections(model, plans, scale, progress)
     prior_frames = _prior_frames(model, motion)
-    bases = _curves_at_held_out_keys(refills, curves)
+    bases = _bases_at_held_out_keys(refills, curves, scale)
     if not prior_frames:  # another body
         ramp_frames = _ramp_frames(motion, known, refills, corrections[1:], scale, bases)
         corrections = [
@@ -250,7 +250,12 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
     if curves is None:
         base_roots, base_quaternions = guess_roots, guess_quaternions
     else:
-        base_roots, base_quaternions = curves.motion.root_positions, curves.motion.local_quaternions
+        base_roots, base_quaternions = _curves_or_the_guess(
+            known,
+            scale,
+            (curves.motion.root_positions, curves.motion.local_quaternions),
+            (guess_roots, guess_quaternions),
+        )
     filled_roots = base_roots + root_weight * (corrected_roots - base_roots)
     filled_quaternions = rotations.quaternion_slerp(base_quaternions, corrected_quaternions, pose_weight)
     return filled_roots, filled_quaternions
@@ -625,20 +630,47 @@ def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) ->
     return refills
 
 
-def _curves_at_held_out_keys(refills, curves: Curves | None):
-    """Per refill, the take's curves through the keys it kept, at the keys it left out: (roots (N, 3),
-    quaternions (N, J, 4)); None without curves (the first guess is what the model is weighed against)."""
+# In a gap of at most this many frames of the model's rate the first guess is closer to the motion than the
+# curves Blender draws through the keys (auto-clamped handles flatten at every key that is a channel's
+# extreme; the guess runs on through it), so there it is what the model is weighed against and what is left
+# where the model is not trusted. The rig benchmark, the guess alone over Bezier's error: in gaps of up to 5
+# of the model's frames (keys every 5 frames at 24 to 120 fps, every 10 at 60 fps and more, every 20 at
+# 120 fps) at most 1.002x on 71 rows, median 0.76x; in gaps of 9 (every 10 frames at 30 fps) up to 1.10x
+# (a Bandai-Namco wave, whose keys catch the hands at rest). On Bandai-Namco-1's test split, which that
+# benchmark does not hold, alike (BN1-KEYS, scripts/bench_by_content.py's first-guess rows weighted by their
+# windows): the guess 0.47 L2P against Bezier's 0.54 at keys every 5 frames, 1.54 against 1.53 at every 10.
+LONGEST_GUESSED_GAP = 5
+
+
+def _curves_or_the_guess(known: np.ndarray, scale: float, curves, guess):
+    """(roots, quaternions): the curves', the guess's in gaps of at most LONGEST_GUESSED_GAP model frames
+    (per joint; the root's by the root joint's gaps)."""
+    guessed = ~known & (_gap_lengths_per_joint(known) <= LONGEST_GUESSED_GAP * scale)
+    (curve_roots, curve_quaternions), (guess_roots, guess_quaternions) = curves, guess
+    return (
+        np.where(guessed[:, :1], guess_roots, curve_roots),
+        np.where(guessed[..., None], guess_quaternions, curve_quaternions),
+    )
+
+
+def _bases_at_held_out_keys(refills, curves: Curves | None, scale: float):
+    """Per refill, at the keys it left out, what the model is weighed against (:func:`_curves_or_the_guess`
+    of the take's curves through the keys it kept and its first guess): (roots (N, 3), quaternions (N, J,
+    4)); None without curves (the first guess is what the model is weighed against)."""
     if curves is None:
         return None
     bases = []
     for refill in refills:
-        thinned = curves.through(refill.frames, refill.plan.take.known)
-        bases.append((thinned.root_positions[refill.held_out], thinned.local_quaternions[refill.held_out]))
+        thinned, guess = curves.through(refill.frames, refill.plan.take.known), refill.plan.take
+        roots, quaternions = _curves_or_the_guess(
+            guess.known, scale, (thinned.root_positions, thinned.local_quaternions), (guess.roots, guess.quaternions)
+        )
+        bases.append((roots[refill.held_out], quaternions[refill.held_out]))
     return bases
 
 
 def _held_out_evidence(motion: Motion, known: np.ndarray, refills, corrections, prior_frames: float, bases=None):
-    """The evidence of the refills' corrections; ``bases`` (:func:`_curves_at_held_out_keys`) what they are
+    """The evidence of the refills' corrections; ``bases`` (:func:`_bases_at_held_out_keys`) what they are
     weighed against, the first guess where None."""
     if not refills:
         return None

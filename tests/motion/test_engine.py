@@ -265,8 +265,8 @@ def test_the_model_is_weighed_against_the_curves_through_the_keys_left():
     """A take that Blender's curves through every other key already give exactly: at the held-out keys the
     curves through the keys left miss nothing, so a model that moves the take (the root lifted, the pose
     the cubic guess's) does worse than they do, and the fill is the take's curves."""
-    take = engine.BezierCurves(make_motion(num_frames=170), every_kth_frame(170, 4, 8)).motion
-    known = every_kth_frame(170, 4, 4)  # every other key, 4, 12, ..., held out
+    take = engine.BezierCurves(make_motion(num_frames=161), every_kth_frame(161, 4, 16)).motion
+    known = every_kth_frame(161, 4, 8)  # every other key, 8, 24, ..., held out; gaps longer than the guess's
     curves = engine.BezierCurves(take, known)
     filled = engine.fill_motion(take, known, ShiftingModel(take.skeleton, step=(0.0, 0.05, 0.0)), curves)
     unknown = ~known[:, 0]

@@ -14,7 +14,7 @@ FRAMES = 31
 MODES = ("QUATERNION", "XYZ", "AXIS_ANGLE")  # a bone in each kind of Blender rotation mode
 
 
-def make_take() -> rig_fill.RigTake:
+def make_take(key_every: int = 6) -> rig_fill.RigTake:
     heads = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.5], [0.0, 0.0, 2.0]])
     rest = np.tile(np.eye(4), (3, 1, 1))
     rest[:, :3, 3] = heads
@@ -31,7 +31,7 @@ def make_take() -> rig_fill.RigTake:
         np.concatenate([0.5 + time, np.tile([[0.0, 1.0, 0.0]], (FRAMES, 1))], axis=1),
     ]
     keyed = np.zeros((FRAMES, 3), dtype=bool)
-    keyed[::6] = keyed[-1] = True
+    keyed[::key_every] = keyed[-1] = True
     return rig_fill.RigTake(
         mapping,
         keyed,
@@ -109,9 +109,11 @@ def test_a_continuation_keys_the_frames_after_the_last_key():
 
 
 def test_a_fill_that_keeps_the_takes_curves_says_so():
-    """A model of another body, on a take with two keys to hold out (FRAMES_TO_TELL): the fill writes the
-    take's own curves, and says so (the add-on's report); the model of the take's own body is trusted."""
-    take = make_take()
+    """A model of another body, on a take keyed every 10 frames with a key to hold out (fewer than
+    FRAMES_TO_TELL): the fill writes the take's own curves, and says so (the add-on's report); the model of
+    the take's own body is trusted. (Keyed every 6 frames, the gaps are short enough for the first guess to
+    stand in for the curves: LONGEST_GUESSED_GAP.)"""
+    take = make_take(key_every=10)
     skeleton = take.mapping.skeleton
     in_scope, writable = np.ones(FRAMES, dtype=bool), np.ones(3, dtype=bool)
     other_body = Skeleton(skeleton.names, skeleton.parents, 1.5 * skeleton.offsets)
