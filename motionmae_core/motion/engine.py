@@ -636,7 +636,11 @@ def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) ->
 # where the model is not trusted. The rig benchmark, the guess alone over Bezier's error: in gaps of up to 5
 # of the model's frames (keys every 5 frames at 24 to 120 fps, every 10 at 60 fps and more, every 20 at
 # 120 fps) at most 1.002x on 71 rows, median 0.76x; in gaps of 9 (every 10 frames at 30 fps) up to 1.10x
-# (a Bandai-Namco wave, whose keys catch the hands at rest). On Bandai-Namco-1's test split, which that
+# (a Bandai-Namco wave, whose keys catch the hands at rest). Not in a joint's first and last gap, where the
+# curves' flat handles at the outermost keys fit a take that starts and ends at rest, as mocap takes do
+# (there the guess, whose slope at such a key is the gap's own, misses by more: a wave's first gap 3.0x
+# Bezier's error at keys every 10 frames, a Quaternius walk's 1.27x; with it, four rows went above Bezier's, at most 1.002x, a last
+# gap of a frame or five). On Bandai-Namco-1's test split, which that
 # benchmark does not hold, alike (BN1-KEYS, scripts/bench_by_content.py's first-guess rows weighted by their
 # windows): the guess 0.47 L2P against Bezier's 0.54 at keys every 5 frames, 1.54 against 1.53 at every 10.
 LONGEST_GUESSED_GAP = 5
@@ -644,8 +648,13 @@ LONGEST_GUESSED_GAP = 5
 
 def _curves_or_the_guess(known: np.ndarray, scale: float, curves, guess):
     """(roots, quaternions): the curves', the guess's in gaps of at most LONGEST_GUESSED_GAP model frames
-    (per joint; the root's by the root joint's gaps)."""
-    guessed = ~known & (_gap_lengths_per_joint(known) <= LONGEST_GUESSED_GAP * scale)
+    between a joint's inner keys (per joint; the root's by the root joint's gaps)."""
+    previous, following = baselines._previous_and_next_keys(known)
+    frame = np.arange(len(known))[:, None]
+    first_key = np.where(known, frame, len(known)).min(axis=0)
+    last_key = np.where(known, frame, -1).max(axis=0)
+    inner = (previous > first_key) & (following < last_key)
+    guessed = ~known & inner & (_gap_lengths_per_joint(known) <= LONGEST_GUESSED_GAP * scale)
     (curve_roots, curve_quaternions), (guess_roots, guess_quaternions) = curves, guess
     return (
         np.where(guessed[:, :1], guess_roots, curve_roots),

@@ -274,6 +274,29 @@ def test_the_model_is_weighed_against_the_curves_through_the_keys_left():
     np.testing.assert_allclose(filled.local_quaternions[unknown], curves.motion.local_quaternions[unknown], atol=1e-12)
 
 
+def test_in_short_gaps_between_inner_keys_the_guess_stands_in_for_the_curves():
+    """Keyed every 4 frames (gaps of 3, at most LONGEST_GUESSED_GAP), a model with nothing to add leaves its
+    first guess between the inner keys, where the guess is closer to motion than Blender's auto-clamped
+    curves, and the curves in the first and last gaps, whose flat end handles fit a take that starts and ends
+    at rest."""
+    motion = make_motion(num_frames=41)
+    known = every_kth_frame(41, 4, 4)
+    curves = engine.BezierCurves(motion, known)
+    filled = engine.fill_motion(motion, known, ShiftingModel(motion.skeleton, step=(0.0, 1e-6, 0.0)), curves)
+    _, guess_quaternions = baselines.first_guess(motion.root_positions, motion.local_quaternions, known)
+    unknown = ~known[:, 0]
+    inner = unknown & (np.arange(41) > 4) & (np.arange(41) < 36)
+    ends = unknown & ~inner
+
+    def alignment(a, b):
+        return np.abs((a * b).sum(-1)).min()
+
+    assert alignment(guess_quaternions[inner], curves.motion.local_quaternions[inner]) < 1.0 - 1e-6
+    assert alignment(filled.local_quaternions[inner], guess_quaternions[inner]) > 1.0 - 1e-12
+    assert alignment(guess_quaternions[ends], curves.motion.local_quaternions[ends]) < 1.0 - 1e-6
+    assert alignment(filled.local_quaternions[ends], curves.motion.local_quaternions[ends]) > 1.0 - 1e-12
+
+
 def test_a_take_at_four_times_the_models_rate_is_filled_at_the_models_rate():
     """A 120 fps take and a 30 fps model: the windows hold a quarter of the frames, and the model's
     change comes back between the keys at the take's rate, none at the keys."""
