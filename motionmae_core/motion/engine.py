@@ -639,10 +639,11 @@ def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) ->
 # (a Bandai-Namco wave, whose keys catch the hands at rest). Not in a joint's first and last gap, where the
 # curves' flat handles at the outermost keys fit a take that starts and ends at rest, as mocap takes do
 # (there the guess, whose slope at such a key is the gap's own, misses by more: a wave's first gap 3.0x
-# Bezier's error at keys every 10 frames, a Quaternius walk's 1.27x; with it, four rows went above Bezier's, at most 1.002x, a last
-# gap of a frame or five). On Bandai-Namco-1's test split, which that
-# benchmark does not hold, alike (BN1-KEYS, scripts/bench_by_content.py's first-guess rows weighted by their
-# windows): the guess 0.47 L2P against Bezier's 0.54 at keys every 5 frames, 1.54 against 1.53 at every 10.
+# Bezier's error at keys every 10 frames, a Quaternius walk's 1.27x; with those gaps guessed too, four rows
+# went above Bezier's, at most 1.002x, each in a last gap of one to five frames). On Bandai-Namco-1's test
+# split, which that benchmark does not hold, alike (BN1-KEYS, scripts/bench_by_content.py's first-guess rows
+# weighted by their windows): the guess 0.47 L2P against Bezier's 0.54 at keys every 5 frames, 1.54 against
+# 1.53 at every 10.
 LONGEST_GUESSED_GAP = 5
 
 
