@@ -15,7 +15,8 @@ take is filled once more with every other key left out, to see whether the model
 beats the curves those fewer keys give there (:func:`held_out_evidence`, scored on the
 take's own skeleton, which may be a rig's proportions; on a body other than the model's
 the model gets no trust its own data earned it); where it does not, the result leans
-towards the caller's curves (what an animator already has) or the guess.
+towards the caller's curves (what an animator already has; in short gaps between inner keys
+the guess, which is closer to motion there: :data:`LONGEST_GUESSED_GAP`) or the guess.
 
 This module runs inside Blender, so it imports numpy only; a model is any
 object with ``window_length``, ``skeleton`` and
@@ -117,7 +118,8 @@ def fill_motion(
     With a model, ``curves`` are what the keys already give (Blender's curves through the animator's
     keys): the model's fill is weighed against them on keys held out of the take (the curves through
     the keys left, :func:`held_out_evidence`), and where it does no better the result leans towards
-    them or, without them, towards the first guess. ``progress`` is called with the number of windows
+    them (in gaps of at most LONGEST_GUESSED_GAP model frames between inner keys, towards the first guess)
+    or, without them, towards the first guess. ``progress`` is called with the number of windows
     each batch of the model filled."""
     known = np.asarray(known, dtype=bool)
     if known.shape != motion.local_quaternions.shape[:2]:
