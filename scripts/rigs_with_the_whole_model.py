@@ -1,20 +1,26 @@
 """The rig benchmark with the model's corrections kept whole: what the held-out check and the change ratio
 take away, and whether a better gate could reach what the model's raw fill does.
 
-    .venv/bin/python scripts/rigs_with_the_whole_model.py [--eased] -- [rig_benchmark options]
+    .venv/bin/python scripts/rigs_with_the_whole_model.py [--eased] [--model M.npz] -- [rig_benchmark options]
 
 Every weight the engine gives the model's correction (held-out share, caps, change ratio) is 1; on another
 body the correction still grows from each key over the engine's ramp with ``--eased``, else it is applied
 from the key on. Measured in session 19 on the 27 third-party clips: eased, a median of 0.79x / 0.92x /
 1.01x Blender's Bezier at k = 5 / 10 / 20, the model's fill over its first guess's (Spline Interpolation's)
 1.00x / 1.01x / 1.06x; not eased, 0.88x / 1.38x / 1.33x: the model adds nothing to its guess on these
-motions. Engine internals are replaced for the run, so this is a diagnostic, not a method.
+motions. Eased, at k = 10 / 20, the fill over the guess's is 1.04x / 1.12x for session 11's Bandai-Namco-2 model
+(`--model` its export, models/motionmae-small-bn2.pt), 1.00x / 1.02x for its fine-tuning on both Bandai-Namco
+train splits alone (models/motionmae-small-bn2-bn1-candidate.pt): more motion took it from worse than its guess
+to level. Engine internals (and with ``--model`` the add-on's shipped model) are replaced for the run, so this
+is a diagnostic, not a method.
 """
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
+from motionmae_core import runtime
 from motionmae_core.motion import engine
 
 
@@ -27,9 +33,13 @@ def keep_the_whole_correction(eased: bool) -> None:
 
 
 def main(argv: list[str]) -> int:
-    eased = "--eased" in argv
-    benchmark_options = argv[argv.index("--") + 1 :] if "--" in argv else []
-    keep_the_whole_correction(eased)
+    options, benchmark_options = (
+        (argv[: argv.index("--")], argv[argv.index("--") + 1 :]) if "--" in argv else (argv, [])
+    )
+    keep_the_whole_correction("--eased" in options)
+    if "--model" in options:
+        model = Path(options[options.index("--model") + 1])
+        runtime.shipped_model_path = lambda: model  # what the add-on (and so the benchmark) fills with
     from blender_addon import rig_benchmark  # imports bpy: after the replacement, as the engine is shared
 
     return rig_benchmark.main(benchmark_options)
