@@ -653,10 +653,7 @@ def _curves_or_the_guess(known: np.ndarray, scale: float, curves, guess):
     """(roots, quaternions): the curves', the guess's in gaps of at most LONGEST_GUESSED_GAP model frames
     between a joint's inner keys (per joint; the root's by the root joint's gaps)."""
     previous, following = baselines._previous_and_next_keys(known)
-    frame = np.arange(len(known))[:, None]
-    first_key = np.where(known, frame, len(known)).min(axis=0)
-    last_key = np.where(known, frame, -1).max(axis=0)
-    inner = (previous > first_key) & (following < last_key)
+    inner = (previous > following[0]) & (following < previous[-1])  # following[0]: each joint's first key
     guessed = ~known & inner & (_gap_lengths_per_joint(known) <= LONGEST_GUESSED_GAP * scale)
     (curve_roots, curve_quaternions), (guess_roots, guess_quaternions) = curves, guess
     return (
