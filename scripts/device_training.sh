@@ -48,10 +48,10 @@ shipped model's (docs/results/bn2_*.txt); score it with, for BN1_DIR, BN2_DIR (.
   $motionmae bench --data BN2_DIR --checkpoint $dir/motionmae-small-bandai.pt [--protocol keys]
   $motionmae bench --data BN1_DIR --checkpoint $dir/motionmae-small-bandai.pt [--protocol keys]
   .venv/bin/python scripts/bench_by_content.py --data BN1_DIR --model $dir/motionmae-small-bandai.pt
-and, with its two files copied over motionmae_core/weights/ (the add-on's shipped model), the rig benchmark
-and whether it adds anything to its first guess on third-party motion:
+whether it adds anything to its first guess on third-party motion:
+  .venv/bin/python scripts/rigs_with_the_whole_model.py --eased --model $dir/motionmae-small-bandai.npz -- --method model
+and, with its two files copied over motionmae_core/weights/ (the add-on's shipped model), the rig benchmark:
   .venv/bin/python -m blender_addon.rig_benchmark
-  .venv/bin/python scripts/rigs_with_the_whole_model.py --eased -- --method model
 EOF
   ;;
 *)

@@ -17,6 +17,7 @@ is a diagnostic, not a method.
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -36,10 +37,13 @@ def main(argv: list[str]) -> int:
     options, benchmark_options = (
         (argv[: argv.index("--")], argv[argv.index("--") + 1 :]) if "--" in argv else (argv, [])
     )
-    keep_the_whole_correction("--eased" in options)
-    if "--model" in options:
-        model = Path(options[options.index("--model") + 1])
-        runtime.shipped_model_path = lambda: model  # what the add-on (and so the benchmark) fills with
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--eased", action="store_true", help="on another body, ease the correction in from the keys")
+    parser.add_argument("--model", type=Path, help="exported weights (.npz) to fill with instead of the shipped model")
+    args = parser.parse_args(options)
+    keep_the_whole_correction(args.eased)
+    if args.model is not None:
+        runtime.shipped_model_path = lambda: args.model  # what the add-on (and so the benchmark) fills with
     from blender_addon import rig_benchmark  # imports bpy: after the replacement, as the engine is shared
 
     return rig_benchmark.main(benchmark_options)
