@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import re
 import tempfile
 from pathlib import Path
 
@@ -36,7 +35,7 @@ def files_by_test_content(data_dir: Path, dataset: str) -> tuple[list[Path], dic
         if windows.split_of(path.name, dataset) == "train":
             train.append(path)
         else:
-            test[re.match(r"dataset-\d_([^_]+)_", path.name).group(1)].append(path)
+            test[windows.content_of(path.name, dataset)].append(path)
     return train, dict(test)
 
 

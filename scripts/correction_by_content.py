@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import re
 from pathlib import Path
 
 import numpy as np
@@ -93,7 +92,7 @@ def main() -> None:
         model_error = joint_error(*corrected, *truth, motion.skeleton, unknown)
         guess_error = joint_error(guess_roots, guess_quaternions, *truth, motion.skeleton, unknown)
         degrees = np.degrees(np.linalg.norm(rotations.quaternion_to_axis_angle(turn), axis=-1))[unknown].mean()
-        content = re.match(r"dataset-\d_([^_]+)_", path.name).group(1)
+        content = windows.content_of(path.name, dataset)
         sizes = last_prototype_sizes(model, roots, quaternions, known) if args.prototypes else ()
         results[content].append((model_error / guess_error, degrees, *sizes))
     print(f"{args.model} on {args.data} (test split, one file in {args.every}), keys every {args.k} frames")

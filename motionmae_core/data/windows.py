@@ -72,19 +72,30 @@ def dataset_of(data_dir: str | os.PathLike) -> str:
     return detect_dataset(_bvh_names(data_dir))
 
 
-def split_of(file_name: str, dataset: str) -> str:
-    """'test' or 'train': Bandai-Namco-2 files numbered by a multiple of 5, Bandai-Namco-1 files of the
-    contents :data:`BANDAI_1_TEST_CONTENTS` and LAFAN1's subject 5 are the test split."""
+def _name_parts(file_name: str, dataset: str) -> re.Match:
     if dataset not in _FILE_PATTERNS:
         raise ValueError(f"unknown dataset {dataset!r}; expected one of {', '.join(DATASETS)}")
     match = _FILE_PATTERNS[dataset].match(file_name)
     if match is None:
         raise ValueError(f"{file_name}: not a {dataset} file name")
+    return match
+
+
+def split_of(file_name: str, dataset: str) -> str:
+    """'test' or 'train': Bandai-Namco-2 files numbered by a multiple of 5, Bandai-Namco-1 files of the
+    contents :data:`BANDAI_1_TEST_CONTENTS` and LAFAN1's subject 5 are the test split."""
+    match = _name_parts(file_name, dataset)
     if dataset == "bandai":
         return "test" if int(match["number"]) % 5 == 0 else "train"
     if dataset == "bandai1":
         return "test" if match["content"] in BANDAI_1_TEST_CONTENTS else "train"
     return "test" if int(match["subject"]) == 5 else "train"
+
+
+def content_of(file_name: str, dataset: str) -> str:
+    """A Bandai-Namco file's content, the motion it holds ('walk', 'byebye', ...); a LAFAN1 file's theme."""
+    match = _name_parts(file_name, dataset)
+    return match["theme"] if dataset == "lafan1" else match["content"]
 
 
 def window_starts(num_frames: int, window: int, offset: int) -> np.ndarray:

@@ -81,6 +81,14 @@ def test_lafan1_split_by_subject(name, split):
     assert windows.split_of(name, "lafan1") == split
 
 
+def test_the_content_is_read_from_the_file_name():
+    assert windows.content_of("dataset-2_walk-turn-left_active_010.bvh", "bandai") == "walk-turn-left"
+    assert windows.content_of("dataset-1_byebye_normal_003.bvh", "bandai1") == "byebye"
+    assert windows.content_of("fallAndGetUp2_subject5.bvh", "lafan1") == "fallAndGetUp"
+    with pytest.raises(ValueError, match="not a bandai1 file name"):
+        windows.content_of("dataset-2_walk_normal_001.bvh", "bandai1")
+
+
 def test_dataset_is_detected_from_names():
     assert windows.detect_dataset(["dataset-2_walk_normal_001.bvh", "dataset-2_run_active_005.bvh"]) == "bandai"
     assert windows.detect_dataset(["aiming1_subject1.bvh", "walk3_subject5.bvh"]) == "lafan1"
