@@ -12,7 +12,7 @@ import click
 import numpy as np
 
 from .. import runtime
-from ..data import h36m_windows, windows
+from ..data import h36m_onto, h36m_windows, windows
 from ..data.windows import DATASETS
 from ..evaluation import benchmark, bn2_prediction, prediction, speed
 from ..model import export
@@ -245,13 +245,22 @@ def _blender_methods() -> dict:
 @click.argument("pack_path", metavar="PACK", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--split", type=click.Choice(windows.SPLITS), default="train", show_default=True)
 @click.option("--dataset", type=click.Choice(DATASETS), help="Naming scheme of the files; detected when not given.")
-def pack(data_dir: Path, pack_path: Path, split: str, dataset: str | None):
+@click.option(
+    "--onto",
+    type=click.Path(exists=True, path_type=Path),
+    help="DATA_DIR is Human3.6M's h3.6m/dataset: carry its takes onto the skeleton and frame rate of this "
+    "Bandai-Namco BVH folder or pack (test split: subject S5).",
+)
+def pack(data_dir: Path, pack_path: Path, split: str, dataset: str | None, onto: Path | None):
     """Write one split of a BVH folder as a single compact file (a clip pack): `train ... --data
     PACK` reads it in place of the folder, e.g. on a training machine the BVH files are not on."""
     _check_output_file(pack_path, "PACK")
     try:
         with _staged_file(pack_path) as staged:
-            _check_pack(windows.write_clip_pack(data_dir, staged, split, dataset))
+            if onto is None:
+                _check_pack(windows.write_clip_pack(data_dir, staged, split, dataset))
+            else:
+                _check_pack(h36m_onto.write_h36m_pack(data_dir, onto, staged, split))
         written = pack_path
     except stopping.Stopped as stop:
         _exit_stopped(stop)

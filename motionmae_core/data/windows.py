@@ -40,6 +40,8 @@ _FILE_PATTERNS = {
     "bandai": re.compile(r"^dataset-2_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<number>\d+)\.bvh$"),
     "bandai1": re.compile(r"^dataset-1_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<number>\d+)\.bvh$"),
     "lafan1": re.compile(r"^(?P<theme>[A-Za-z]+)(?P<take>\d+)_subject(?P<subject>\d+)\.bvh$"),
+    # Human3.6M takes carried onto another skeleton (data/h36m_onto.py), found in clip packs only
+    "h36m-onto": re.compile(r"^h36m_S(?P<subject>\d+)_(?P<content>[a-z]+)_(?P<number>\d+)$"),
 }
 DATASETS = tuple(_FILE_PATTERNS)
 # Bandai-Namco-1's test split is whole contents that no training file holds (a gesture, a kick, a side step), so
@@ -83,7 +85,7 @@ def _name_parts(file_name: str, dataset: str) -> re.Match:
 
 def split_of(file_name: str, dataset: str) -> str:
     """'test' or 'train': Bandai-Namco-2 files numbered by a multiple of 5, Bandai-Namco-1 files of the
-    contents :data:`BANDAI_1_TEST_CONTENTS` and LAFAN1's subject 5 are the test split."""
+    contents :data:`BANDAI_1_TEST_CONTENTS`, LAFAN1's subject 5 and Human3.6M's subject 5 are the test split."""
     match = _name_parts(file_name, dataset)
     if dataset == "bandai":
         return "test" if int(match["number"]) % 5 == 0 else "train"
@@ -93,7 +95,8 @@ def split_of(file_name: str, dataset: str) -> str:
 
 
 def content_of(file_name: str, dataset: str) -> str:
-    """A Bandai-Namco file's content, the motion it holds ('walk', 'byebye', ...); a LAFAN1 file's theme."""
+    """A Bandai-Namco file's content, the motion it holds ('walk', 'byebye', ...), a Human3.6M take's action;
+    a LAFAN1 file's theme."""
     match = _name_parts(file_name, dataset)
     return match["theme"] if dataset == "lafan1" else match["content"]
 
@@ -187,7 +190,7 @@ def load_windows(
     names when not given."""
     if window < CONTEXT_FRAMES:
         raise ValueError(f"a window needs at least {CONTEXT_FRAMES} frames (facing is taken at frame 9), not {window}")
-    clips = _load_clips(data_dir, split, dataset, cache_dir, progress)
+    clips = load_clips(data_dir, split, dataset, cache_dir, progress)
     starts_per_clip = [window_starts(length, window, offset) for length in clips.lengths]
     file_index = np.concatenate([np.full(len(s), i) for i, s in enumerate(starts_per_clip)]).astype(np.int64)
     start_frame = np.concatenate(starts_per_clip).astype(np.int64)
@@ -222,7 +225,7 @@ def default_cache_dir() -> Path:
 
 
 @dataclass(frozen=True)
-class _Clips:
+class Clips:
     """Every clip of a split, concatenated along time."""
 
     skeleton: Skeleton
@@ -248,13 +251,21 @@ def write_clip_pack(
     """One split of a BVH folder as a single compressed file that reads in place of the folder.
     Rotations are kept as float16 (within about 0.04 degrees) and root positions as float32:
     Bandai-Namco-2's train split takes 47 MB against 417 MB of BVH files."""
-    clips = _load_clips(data_dir, split, dataset, cache_dir, progress)
+    clips = load_clips(data_dir, split, dataset, cache_dir, progress)
     path = Path(path)
     _write_cache(path, clips, compact=True)
     return path
 
 
-def _load_clips(data_dir, split, dataset, cache_dir, progress) -> _Clips:
+def write_clips(clips: Clips, path: str | os.PathLike) -> Path:
+    """Clips made elsewhere (:mod:`.h36m_onto`) as a clip pack."""
+    path = Path(path)
+    _write_cache(path, clips, compact=True)
+    return path
+
+
+def load_clips(data_dir, split, dataset=None, cache_dir=None, progress=True) -> Clips:
+    """One split of a BVH folder (parsed once, then cached) or a clip pack, as clips."""
     data_dir = Path(data_dir)
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}; expected 'train' or 'test'")
@@ -301,7 +312,7 @@ def _mtime_and_size(path: Path) -> tuple[int, int]:
     return stat.st_mtime_ns, stat.st_size
 
 
-def _parse_clips(data_dir: Path, names: list[str], progress: bool) -> _Clips:
+def _parse_clips(data_dir: Path, names: list[str], progress: bool) -> Clips:
     from ..motion.bvh import read_bvh
 
     skeleton, frame_time = None, None
@@ -316,7 +327,7 @@ def _parse_clips(data_dir: Path, names: list[str], progress: bool) -> _Clips:
                 raise ValueError(f"{name}: frame time {motion.frame_time} differs from {first}'s {frame_time}")
         root_positions.append(motion.root_positions)
         local_quaternions.append(rotations.remove_quaternion_sign_flips(motion.local_quaternions))
-    return _Clips(
+    return Clips(
         skeleton=skeleton,
         files=tuple(names),
         lengths=np.array([len(p) for p in root_positions], dtype=np.int64),
@@ -342,7 +353,7 @@ def check_same_skeleton(expected: Skeleton, found: Skeleton, name: str, first: s
         raise ValueError(f"{name}: skeleton differs from {first}'s; windows need one skeleton")
 
 
-def _read_clip_pack(path: Path, split: str, dataset: str | None) -> _Clips:
+def _read_clip_pack(path: Path, split: str, dataset: str | None) -> Clips:
     try:
         clips = _read_cache(path)
     except (OSError, KeyError, ValueError) as error:
@@ -356,7 +367,7 @@ def _read_clip_pack(path: Path, split: str, dataset: str | None) -> _Clips:
     return dataclasses.replace(clips, local_quaternions=unit)
 
 
-def _write_cache(path: Path, clips: _Clips, compact: bool = False) -> None:
+def _write_cache(path: Path, clips: Clips, compact: bool = False) -> None:
     """The clips as .npz; ``compact``: compressed, with float16 rotations and float32 roots."""
     path.parent.mkdir(parents=True, exist_ok=True)
     end_site_joints = np.array(sorted(clips.skeleton.end_sites), dtype=np.int64)
@@ -378,7 +389,7 @@ def _write_cache(path: Path, clips: _Clips, compact: bool = False) -> None:
     os.replace(temporary, path)  # atomic: parallel loaders never see a partial file
 
 
-def _read_cache(path: Path) -> _Clips:
+def _read_cache(path: Path) -> Clips:
     with np.load(path, allow_pickle=False) as data:
         end_sites = zip(data["end_site_joints"], data["end_site_offsets"], strict=True)
         skeleton = Skeleton(
@@ -387,7 +398,7 @@ def _read_cache(path: Path) -> _Clips:
             offsets=data["offsets"],
             end_sites={int(joint): offset for joint, offset in end_sites},
         )
-        return _Clips(
+        return Clips(
             skeleton=skeleton,
             files=tuple(str(name) for name in data["files"]),
             lengths=data["lengths"],
