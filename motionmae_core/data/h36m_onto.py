@@ -17,6 +17,7 @@ target data's lowest joint is on most frames.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,6 +60,10 @@ TRAVEL_TO_TELL_UP = 150.0
 FLAT_PATH = 0.1
 STRETCHED_OUT_SHARE = 0.2  # the share of a take's frames, most stretched out, that tell up without travel
 FLOOR_PERCENTILE = 5.0  # the lowest joint's height on all but this percentage of frames is the floor's
+MEAN_POSE_FRAMES = 20000  # frames of the target data its rotations' axes and mean are taken over
+TWIST_STEPS = 720  # the twists tried per joint, half a degree apart
+HINGES = ("LowerLeg_L", "LowerLeg_R", "LowerArm_L", "LowerArm_R")  # knees and elbows
+HINGE_ANGLE = 0.3  # radians: the turns that tell a hinge's axis
 
 
 @dataclass(frozen=True)
@@ -66,18 +71,17 @@ class H36MOnto:
     """How Human3.6M motion becomes the target skeleton's: the rig standing for Human3.6M's skeleton at
     its rest pose, that pose's local rotations (J_h36m, 4), and the retarget onto the target."""
 
-    rest_pose: np.ndarray
+    rest_local: np.ndarray
     retarget: retarget.Retarget
     floor_height: float  # target units: the target data's lowest joint height on most frames
 
 
-def rest_pose(motion: Motion) -> np.ndarray:
-    """(J, 4) a take's mean local rotations, the root's the identity: a rest pose with the arms down."""
-    quaternions = motion.local_quaternions * np.sign(
-        (motion.local_quaternions * motion.local_quaternions[:1]).sum(axis=-1, keepdims=True)
-    )
+def rest_pose(local_quaternions: np.ndarray, from_joint: int = 0) -> np.ndarray:
+    """(J, 4) a take's mean local rotations (T, J, 4), from ``from_joint`` on (those before the identity: the
+    root's, for a rest pose of Human3.6M with the arms down)."""
+    quaternions = local_quaternions * np.sign((local_quaternions * local_quaternions[:1]).sum(axis=-1, keepdims=True))
     mean = rotations.normalize_quaternion(quaternions.mean(axis=0))
-    mean[0] = [1.0, 0.0, 0.0, 0.0]
+    mean[:from_joint] = [1.0, 0.0, 0.0, 0.0]
     return mean
 
 
@@ -100,12 +104,67 @@ def h36m_rig(rest_local: np.ndarray) -> retarget.Rig:
     return retarget.Rig(skeleton.names, skeleton.parents, rest, tails @ to_armature.T)
 
 
-def h36m_onto(target: Skeleton, rest_take: Motion, floor_height: float) -> H36MOnto:
-    """The retarget of Human3.6M onto ``target`` (Bandai-Namco's joints), at ``rest_take``'s mean pose."""
-    rest_local = rest_pose(rest_take)
+def h36m_onto(target: Skeleton, rest_take: Motion, floor_height: float, target_rotations=None) -> H36MOnto:
+    """The retarget of Human3.6M onto ``target`` (Bandai-Namco's joints), at ``rest_take``'s mean pose;
+    with ``target_rotations`` (T, J, 4), local rotations of the target data, each joint's reference
+    twisted about its bone to match them (:func:`twisted_to_match`)."""
+    rest_local = rest_pose(rest_take.local_quaternions, 1)
     rig = h36m_rig(rest_local)
     joint_bones = np.array([rig.index(BANDAI_NAMCO_JOINTS[name]) for name in target.names])
-    return H36MOnto(rest_local, retarget.align_rest_poses(rig, target, joint_bones), floor_height)
+    onto = H36MOnto(rest_local, retarget.align_rest_poses(rig, target, joint_bones), floor_height)
+    if target_rotations is None:
+        return onto
+    _, carried = carry_onto(onto, rest_take, rest_take.frame_time)
+    return dataclasses.replace(onto, retarget=twisted_to_match(onto.retarget, carried, target_rotations))
+
+
+def twisted_to_match(onto: retarget.Retarget, carried: np.ndarray, target: np.ndarray) -> retarget.Retarget:
+    """The retarget with each joint's reference rotation turned about its bone (towards its one child),
+    so that the carried motion's local rotations (T, J, 4) hold to the target data's (T', J, 4) axes.
+
+    Positions tell nothing of such a twist, but the local rotations hold it: a knee whose thigh's axes
+    are twisted from the target data's bends about another axis of its own, and a model trained on both
+    would learn two conventions for one joint. A joint above a hinge (HINGES) takes the twist that lines
+    up the hinge's axis and the hinge keeps it, the others take the one that brings their mean rotation
+    closest; joints with several children (hips, chest) keep theirs."""
+    skeleton = onto.skeleton
+    twists = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (skeleton.num_joints, 1))
+    angles = np.linspace(-np.pi, np.pi, TWIST_STEPS, endpoint=False)
+    choices = np.full(skeleton.num_joints, TWIST_STEPS // 2)  # the index of no twist
+    carried_mean, target_mean = rest_pose(carried), rest_pose(target)
+    for joint in range(skeleton.num_joints):
+        children = skeleton.children(joint)
+        bone = skeleton.offsets[children[0]] if len(children) == 1 else skeleton.end_sites.get(joint)
+        if len(children) > 1 or bone is None or np.linalg.norm(bone) < 1e-9:
+            continue
+        parent = skeleton.parents[joint]
+        parent_twist = twists[parent] if parent >= 0 else twists[joint]
+        candidates = rotations.axis_angle_to_quaternion(angles[:, None] * (bone / np.linalg.norm(bone)))
+        if skeleton.names[joint] in HINGES:  # as much twist as above (its bones are about in line)
+            choices[joint] = choices[parent]
+        elif children and skeleton.names[children[0]] in HINGES:
+            # the twist carries on into the hinge below, whose axis it turns about the bone
+            hinge = children[0]
+            axes = rotations.quaternion_apply(rotations.quaternion_invert(candidates), _hinge_axis(carried[:, hinge]))
+            choices[joint] = np.argmax(axes @ _hinge_axis(target[:, hinge]))
+        else:
+            turned = rotations.quaternion_multiply(
+                rotations.quaternion_multiply(rotations.quaternion_invert(parent_twist), carried_mean[joint]),
+                candidates,
+            )
+            choices[joint] = np.argmax(np.abs(turned @ target_mean[joint]))
+        twists[joint] = candidates[choices[joint]]
+    reference = rotations.quaternion_multiply(onto.reference_pose, twists)
+    return dataclasses.replace(onto, reference_pose=reference)
+
+
+def _hinge_axis(quaternions: np.ndarray) -> np.ndarray:
+    """(3,) the axis a joint's rotations (T, 4) turn about most, signed as their mean turn."""
+    axis_angles = rotations.quaternion_to_axis_angle(rotations.standardize_quaternion(quaternions))
+    angles = np.linalg.norm(axis_angles, axis=-1)
+    axes = axis_angles[angles > HINGE_ANGLE] / angles[angles > HINGE_ANGLE, None]
+    principal = np.linalg.svd(axes, full_matrices=False)[2][0]
+    return principal * np.sign(principal @ axes.mean(axis=0))
 
 
 def upright_turn(positions: np.ndarray) -> np.ndarray:
@@ -133,7 +192,7 @@ def carry_onto(onto: H36MOnto, motion: Motion, frame_time: float) -> tuple[np.nd
     local = motion.local_quaternions.copy()
     local[:, 0] = rotations.quaternion_multiply(turn, local[:, 0])
     # a bone's pose is its rotation from the rest pose (the rig's rest is the identity root at the origin)
-    bone_rotations = rotations.quaternion_multiply(rotations.quaternion_invert(onto.rest_pose), local)
+    bone_rotations = rotations.quaternion_multiply(rotations.quaternion_invert(onto.rest_local), local)
     bone_locations = np.zeros(local.shape[:-1] + (3,))
     bone_locations[:, 0] = rotations.quaternion_apply(turn, motion.root_positions)
     roots, quaternions = retarget.rig_to_model(onto.retarget, bone_rotations, bone_locations)
@@ -176,6 +235,7 @@ def write_h36m_pack(h36m_dir, target_data, path, split: str = "train", progress:
         target.skeleton,
         h36m.h36m_sequence_to_motion(h36m.read_h36m_sequence(h36m_dir / REST_POSE_TAKE)),
         floor_height(target.skeleton, target.root_positions, target.local_quaternions),
+        target.local_quaternions[:: max(1, len(target.local_quaternions) // MEAN_POSE_FRAMES)],
     )
     takes = sorted(h36m_dir.glob("S*/*.txt"))
     takes = [take for take in takes if (take.parent.name == TEST_SUBJECT) == (split == "test")]

@@ -95,3 +95,31 @@ def test_pack_onto_writes_human36m_that_trains_like_bandai_namco(tmp_path, h36m_
     assert len(carried) > 0 and carried.local_quaternions.shape[-2:] == (21, 4)
     with pytest.raises(ValueError, match="test split"):
         windows.load_clips(pack, "test")
+
+
+@pytest.mark.real_data
+def test_twisted_to_the_targets_hinges_the_knees_bend_about_the_targets_axes_in_the_same_poses(
+    bandai_dir, walking, onto
+):
+    bandai = [bvh.read_bvh(bandai_dir / name) for name in BANDAI_FILES]
+    target_rotations = np.concatenate([motion.local_quaternions for motion in bandai])
+    twisted = h36m_onto.h36m_onto(bandai[0].skeleton, walking, 4.0, target_rotations)
+    plain_roots, plain = h36m_onto.carry_onto(onto, walking, 1 / 30)
+    twisted_roots, carried = h36m_onto.carry_onto(twisted, walking, 1 / 30)
+    skeleton = onto.retarget.skeleton
+    for name in h36m_onto.HINGES:
+        joint = skeleton.names.index(name)
+        # a twist about the bone above turns the hinge's axis about that bone: across it, the axes agree
+        bone = skeleton.offsets[joint] / np.linalg.norm(skeleton.offsets[joint])
+        target_axis, carried_axis = (
+            h36m_onto._hinge_axis(quaternions[:, joint]) for quaternions in (target_rotations, carried)
+        )
+        target_across, carried_across = (axis - (axis @ bone) * bone for axis in (target_axis, carried_axis))
+        cosine = target_across @ carried_across / np.linalg.norm(target_across) / np.linalg.norm(carried_across)
+        assert cosine > np.cos(np.radians(3.0)), name
+    # a twist about a bone moves no joint
+    np.testing.assert_allclose(
+        forward_kinematics_quaternion(carried, twisted_roots, skeleton)[1],
+        forward_kinematics_quaternion(plain, plain_roots, skeleton)[1],
+        atol=1e-6,
+    )
