@@ -29,7 +29,10 @@ acceleration (hip heights per frame squared) and ``turns>30`` the number of
 one-frame bone turns over 30 degrees, each also for the ground truth; of those
 turns, ``new`` are the ones in a gap between keys where the ground truth does
 not turn that bone so (a turn of the mocap within a gap, a flip of a bone's axes
-say, is spread over the frames around it by any curve through the keys).
+say, is spread over the frames around it by any curve through the keys), and in
+brackets by how many degrees the largest of them turns further than the ground
+truth's largest turn of that bone in that gap (a run's foot turning 31 degrees in
+a frame where the mocap's turns 29 is new, and +2.0).
 
 This is benchmark code, not the add-on's: build_addon.py leaves it out of
 the extension.
@@ -437,11 +440,16 @@ def frame_errors(pose: Pose, truth: Pose, hip_height: float) -> np.ndarray:
     return np.linalg.norm(pose.positions - truth.positions, axis=-1).mean(axis=-1) / hip_height
 
 
-def one_frame_turns(pose: Pose) -> np.ndarray:
-    """(T - 1, B) whether each bone turns by more than TURN_DEGREES from one frame to the next."""
+def one_frame_turn_degrees(pose: Pose) -> np.ndarray:
+    """(T - 1, B) how far each bone turns from one frame to the next, in degrees."""
     turns = np.einsum("tbji,tbjk->tbik", pose.rotations[:-1], pose.rotations[1:])
     cosines = np.clip((np.trace(turns, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    return np.degrees(np.arccos(cosines)) > TURN_DEGREES
+    return np.degrees(np.arccos(cosines))
+
+
+def one_frame_turns(pose: Pose) -> np.ndarray:
+    """(T - 1, B) whether each bone turns by more than TURN_DEGREES from one frame to the next."""
+    return one_frame_turn_degrees(pose) > TURN_DEGREES
 
 
 def motion_metrics(pose: Pose, rig: Rig) -> dict:
@@ -457,14 +465,18 @@ def motion_metrics(pose: Pose, rig: Rig) -> dict:
     }
 
 
-def new_turns(pose: Pose, truth: Pose, keyed: np.ndarray) -> int:
+def new_turns(pose: Pose, truth: Pose, keyed: np.ndarray) -> tuple[int, float]:
     """The one-frame turns over TURN_DEGREES of a bone in a gap between keys (the steps from one key to the
-    next) where the ground truth has none of that bone."""
+    next) where the ground truth has none of that bone, and by how many degrees the largest of them exceeds
+    the ground truth's largest turn of its bone in its gap (0 without new turns)."""
     gap = np.cumsum(keyed)[:-1]  # per step from frame t to t + 1: the keys at or before t
-    truth_turns = one_frame_turns(truth)
-    truth_turns_in_gap = np.zeros((gap.max() + 1, truth_turns.shape[1]), dtype=bool)
-    np.logical_or.at(truth_turns_in_gap, gap, truth_turns)
-    return int((one_frame_turns(pose) & ~truth_turns_in_gap[gap]).sum())
+    truth_degrees = one_frame_turn_degrees(truth)
+    truth_largest_in_gap = np.zeros((gap.max() + 1, truth_degrees.shape[1]))
+    np.maximum.at(truth_largest_in_gap, gap, truth_degrees)
+    degrees, truth_largest = one_frame_turn_degrees(pose), truth_largest_in_gap[gap]
+    new = (degrees > TURN_DEGREES) & (truth_largest <= TURN_DEGREES)
+    excess = float((degrees - truth_largest)[new].max()) if new.any() else 0.0
+    return int(new.sum()), excess
 
 
 # ---------------------------------------------------------------- one clip
@@ -489,8 +501,10 @@ def _result(pose: Pose, truth: Pose, rig: Rig, keyed: np.ndarray, row: Row, meth
     row.results[method] = {
         "error": float(errors[~keyed].mean()),
         **motion_metrics(pose, rig),
-        "new_turns30": new_turns(pose, truth, keyed),
     }
+    row.results[method]["new_turns30"], row.results[method]["new_turns30_excess_degrees"] = new_turns(
+        pose, truth, keyed
+    )
 
 
 def run_clip(clip: Clip, ks, fill_methods, model, limit_frames: int) -> tuple[list[Row], str | None]:
@@ -576,6 +590,8 @@ def table_cells(row: Row, notes: dict) -> dict:
     turns = "-"
     if "turns30" in model:
         turns = f"{model['turns30']} ({row.ground_truth['turns30']}) {model['new_turns30']}"
+        if model["new_turns30"]:
+            turns += f" (+{model['new_turns30_excess_degrees']:.1f})"
     return {
         "clip": row.clip.label,
         "k": str(row.k),

@@ -99,8 +99,9 @@ def _turning_about_z(angles_degrees) -> np.ndarray:
 @pytest.mark.blender
 def test_new_turns_are_those_in_a_gap_where_the_truth_turns_no_such_way(bpy_module):
     """The mocap flips a bone by 170 degrees from frame 12 to 13, in the gap between keys on frames 10 and
-    20: a fill spreading that flip over four frames turns the bone four times by over 30 degrees, none of
-    them new; a turn of 40 degrees in the next gap, where the mocap holds still, is one new turn."""
+        20: a fill spreading that flip over four frames turns the bone four times by over 30 degrees, none of
+        them new; a turn of 40 degrees in the next gap, where the mocap holds still, is one new turn, 40 degrees
+    beyond the mocap's largest turn there."""
     from blender_addon import rig_benchmark
 
     frames = 31
@@ -110,7 +111,8 @@ def test_new_turns_are_those_in_a_gap_where_the_truth_turns_no_such_way(bpy_modu
     truth = rig_benchmark.Pose(positions, _turning_about_z(truth_angles))
     spread = np.clip((np.arange(frames) - 11) * 42.5, 0.0, 170.0)
     spread_and_jump = np.where(np.arange(frames) >= 25, spread + 40.0, spread)
-    for angles, turns, new in ((truth_angles, 1, 0), (spread, 4, 0), (spread_and_jump, 5, 1)):
+    for angles, turns, new in ((truth_angles, 1, (0, 0.0)), (spread, 4, (0, 0.0)), (spread_and_jump, 5, (1, 40.0))):
         pose = rig_benchmark.Pose(positions, _turning_about_z(angles))
         assert int(rig_benchmark.one_frame_turns(pose).sum()) == turns
-        assert rig_benchmark.new_turns(pose, truth, keyed) == new
+        count, excess = rig_benchmark.new_turns(pose, truth, keyed)
+        assert (count, excess) == pytest.approx(new, abs=1e-6)
