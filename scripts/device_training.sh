@@ -3,12 +3,15 @@
 # lent machine (15 minutes of device time in all, its start included) only trains: packing the data before
 # and averaging, exporting and scoring after all happen on this machine.
 #
-#   scripts/device_training.sh pack BN2_DIR BN1_DIR   here: the two train splits as clip packs in packs/
-#                                                     (about 50 MB; listed in .git/info/exclude)
+#   scripts/device_training.sh pack BN2_DIR BN1_DIR [H36M_DIR]
+#                                                     here: the train splits as clip packs in packs/
+#                                                     (about 50 MB, 83 MB with Human3.6M's train
+#                                                     subjects carried onto Bandai-Namco's skeleton;
+#                                                     listed in .git/info/exclude)
 #   scripts/device_training.sh train "$OUT"           on the device (the run tool's command, with
 #                                                     carry ["packs"]): TRAIN_MINUTES (default 7) of
 #                                                     fine-tuning of session 11's Bandai-Namco-2 model on
-#                                                     both train splits, with the augmentations, to
+#                                                     every packed train split, with the augmentations, to
 #                                                     $OUT/bandai/finetune.pt
 #   scripts/device_training.sh finish FILES_AT DIR    here: that fine-tuning averaged with session 11's model
 #                                                     as the shipped weights were (0.7 of the fine-tuning,
@@ -17,12 +20,15 @@
 set -euo pipefail
 motionmae=${MOTIONMAE:-.venv/bin/motionmae}
 base_model=models/motionmae-small-bn2.pt
-usage="usage: scripts/device_training.sh pack BN2_DIR BN1_DIR | train OUT_DIR | finish FILES_AT DIR"
+usage="usage: scripts/device_training.sh pack BN2_DIR BN1_DIR [H36M_DIR] | train OUT_DIR | finish FILES_AT DIR"
 case "${1:-}" in
 pack)
   mkdir -p packs
   "$motionmae" pack "${2:?$usage}" packs/bn2_train.npz
   "$motionmae" pack "${3:?$usage}" packs/bn1_train.npz
+  if [ -n "${4:-}" ]; then
+    "$motionmae" pack "$4" packs/h36m_onto_bn2_train.npz --onto packs/bn2_train.npz
+  fi
   grep -qxF "packs/" .git/info/exclude 2>/dev/null || echo "packs/" >> .git/info/exclude
   ls -l packs
   ;;
@@ -31,7 +37,9 @@ train)
   # the device has python and torch but not this project's virtual environment: say what it lacks at once
   # (where click or tqdm is missing, carry their wheels too and pip install --no-index them first)
   python -c "import torch, click, tqdm, numpy; print('torch', torch.__version__, 'cuda', torch.cuda.is_available())"
-  python -m motionmae_core.training finetune --data packs/bn2_train.npz --data packs/bn1_train.npz \
+  data=(--data packs/bn2_train.npz --data packs/bn1_train.npz)  # Bandai-Namco-2 first: its skeleton is the model's
+  if [ -f packs/h36m_onto_bn2_train.npz ]; then data+=(--data packs/h36m_onto_bn2_train.npz); fi
+  python -m motionmae_core.training finetune "${data[@]}" \
     --init "$base_model" --out "$out/bandai" --minutes "${TRAIN_MINUTES:-7}" --lr "${LR:-3e-4}" \
     --batch-size "${BATCH_SIZE:-64}" --seed "${SEED:-19}" --checkpoint-every "${CHECKPOINT_EVERY:-500}"
   ;;
