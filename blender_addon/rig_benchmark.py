@@ -498,13 +498,13 @@ def _thinned_copy(ground_truth, armature, key_frames: np.ndarray, interpolation:
 def _result(pose: Pose, truth: Pose, rig: Rig, keyed: np.ndarray, row: Row, method: str) -> None:
     errors = frame_errors(pose, truth, rig.hip_height)
     row.frame_errors[method] = errors
+    count, excess = new_turns(pose, truth, keyed)
     row.results[method] = {
         "error": float(errors[~keyed].mean()),
         **motion_metrics(pose, rig),
+        "new_turns30": count,
+        "new_turns30_excess_degrees": excess,
     }
-    row.results[method]["new_turns30"], row.results[method]["new_turns30_excess_degrees"] = new_turns(
-        pose, truth, keyed
-    )
 
 
 def run_clip(clip: Clip, ks, fill_methods, model, limit_frames: int) -> tuple[list[Row], str | None]:

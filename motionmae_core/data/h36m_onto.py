@@ -76,9 +76,9 @@ class H36MOnto:
     floor_height: float  # target units: the target data's lowest joint height on most frames
 
 
-def rest_pose(local_quaternions: np.ndarray, from_joint: int = 0) -> np.ndarray:
-    """(J, 4) a take's mean local rotations (T, J, 4), from ``from_joint`` on (those before the identity: the
-    root's, for a rest pose of Human3.6M with the arms down)."""
+def mean_pose(local_quaternions: np.ndarray, from_joint: int = 0) -> np.ndarray:
+    """(J, 4) a motion's mean local rotations (T, J, 4), from ``from_joint`` on (those before the identity:
+    the root's, for Human3.6M's rest pose with the arms down)."""
     quaternions = local_quaternions * np.sign((local_quaternions * local_quaternions[:1]).sum(axis=-1, keepdims=True))
     mean = rotations.normalize_quaternion(quaternions.mean(axis=0))
     mean[:from_joint] = [1.0, 0.0, 0.0, 0.0]
@@ -108,7 +108,7 @@ def h36m_onto(target: Skeleton, rest_take: Motion, floor_height: float, target_r
     """The retarget of Human3.6M onto ``target`` (Bandai-Namco's joints), at ``rest_take``'s mean pose;
     with ``target_rotations`` (T, J, 4), local rotations of the target data, each joint's reference
     twisted about its bone to match them (:func:`twisted_to_match`)."""
-    rest_local = rest_pose(rest_take.local_quaternions, 1)
+    rest_local = mean_pose(rest_take.local_quaternions, 1)
     rig = h36m_rig(rest_local)
     joint_bones = np.array([rig.index(BANDAI_NAMCO_JOINTS[name]) for name in target.names])
     onto = H36MOnto(rest_local, retarget.align_rest_poses(rig, target, joint_bones), floor_height)
@@ -131,7 +131,7 @@ def twisted_to_match(onto: retarget.Retarget, carried: np.ndarray, target: np.nd
     twists = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (skeleton.num_joints, 1))
     angles = np.linspace(-np.pi, np.pi, TWIST_STEPS, endpoint=False)
     choices = np.full(skeleton.num_joints, TWIST_STEPS // 2)  # the index of no twist
-    carried_mean, target_mean = rest_pose(carried), rest_pose(target)
+    carried_mean, target_mean = mean_pose(carried), mean_pose(target)
     for joint in range(skeleton.num_joints):
         children = skeleton.children(joint)
         bone = skeleton.offsets[children[0]] if len(children) == 1 else skeleton.end_sites.get(joint)

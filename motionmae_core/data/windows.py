@@ -251,14 +251,11 @@ def write_clip_pack(
     """One split of a BVH folder as a single compressed file that reads in place of the folder.
     Rotations are kept as float16 (within about 0.04 degrees) and root positions as float32:
     Bandai-Namco-2's train split takes 47 MB against 417 MB of BVH files."""
-    clips = load_clips(data_dir, split, dataset, cache_dir, progress)
-    path = Path(path)
-    _write_cache(path, clips, compact=True)
-    return path
+    return write_clips(load_clips(data_dir, split, dataset, cache_dir, progress), path)
 
 
 def write_clips(clips: Clips, path: str | os.PathLike) -> Path:
-    """Clips made elsewhere (:mod:`.h36m_onto`) as a clip pack."""
+    """Clips as a clip pack (a BVH folder's split, or clips made elsewhere: :mod:`.h36m_onto`)."""
     path = Path(path)
     _write_cache(path, clips, compact=True)
     return path
