@@ -16,7 +16,8 @@ beats the curves those fewer keys give there (:func:`held_out_evidence`, scored 
 take's own skeleton, which may be a rig's proportions; on a body other than the model's
 the model gets no trust its own data earned it); where it does not, the result leans
 towards the caller's curves (what an animator already has; in short gaps between inner keys
-the guess, which is closer to motion there: :data:`LONGEST_GUESSED_GAP`) or the guess.
+the guess, which is closer to motion there: :data:`LONGEST_GUESSED_GAP`) or the guess; and
+no bone turns in one frame by more than those would (:mod:`.snaps`).
 
 This module runs inside Blender, so it imports numpy only; a model is any
 object with ``window_length``, ``skeleton`` and
@@ -33,7 +34,7 @@ from typing import Protocol
 
 import numpy as np
 
-from . import baselines, fcurves, framing, rotations
+from . import baselines, fcurves, framing, rotations, snaps
 from .framing import REFERENCE_FRAME
 from .skeleton import Motion, Skeleton, forward_kinematics_quaternion
 
@@ -260,7 +261,7 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
         )
     filled_roots = base_roots + root_weight * (corrected_roots - base_roots)
     filled_quaternions = rotations.quaternion_slerp(base_quaternions, corrected_quaternions, pose_weight)
-    return filled_roots, filled_quaternions
+    return filled_roots, snaps.without_new_snaps(filled_quaternions, base_quaternions, known, motion.skeleton)
 
 
 def model_correction(

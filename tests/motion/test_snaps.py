@@ -1,0 +1,67 @@
+"""A fill keeps no one-frame bone turn over SNAP_DEGREES that the curves it replaces lack."""
+
+import numpy as np
+
+from motionmae_core.motion import rotations, snaps
+from motionmae_core.motion.skeleton import Skeleton, forward_kinematics_quaternion
+
+CHAIN = Skeleton(names=("Hips", "Thigh", "Shin", "Foot"), parents=[-1, 0, 1, 2], offsets=np.eye(4, 3) + [0, -1, 0])
+
+
+def turning(num_frames: int, degrees_per_frame: np.ndarray) -> np.ndarray:
+    """(T, J, 4): each joint turning about X at its own steady rate."""
+    angles = np.radians(np.arange(num_frames)[:, None] * degrees_per_frame)
+    return rotations.axis_angle_to_quaternion(angles[..., None] * [1.0, 0.0, 0.0])
+
+
+def world_turns(local_quaternions: np.ndarray) -> np.ndarray:
+    world = forward_kinematics_quaternion(local_quaternions, np.zeros((len(local_quaternions), 3)), CHAIN)[0]
+    return snaps.one_frame_turns(world)
+
+
+def keyed_every(num_frames: int, k: int) -> np.ndarray:
+    known = np.zeros((num_frames, CHAIN.num_joints), dtype=bool)
+    known[::k] = True
+    return known
+
+
+def test_one_frame_turns_of_a_steady_turn():
+    turns = snaps.one_frame_turns(turning(5, np.array([10.0, 0.0, 45.0, 179.0])))
+    np.testing.assert_allclose(turns, np.broadcast_to([10.0, 0.0, 45.0, 179.0], (4, 4)), atol=1e-6)
+
+
+def test_a_snap_next_to_a_key_is_taken_back_and_the_keys_stay():
+    base = turning(21, np.array([0.0, 2.0, 3.0, 1.0]))
+    known = keyed_every(21, 10)
+    filled = base.copy()
+    # the model's frame after the key at 10 puts the shin 50 degrees off the key, the foot with it
+    filled[11:16, 2] = rotations.quaternion_multiply(filled[11:16, 2], rotations.axis_angle_to_quaternion([0.9, 0, 0]))
+    assert world_turns(filled)[10, 2:].min() > 45.0
+    result = snaps.without_new_snaps(filled, base, known, CHAIN)
+    assert world_turns(result).max() <= snaps.SNAP_DEGREES
+    np.testing.assert_array_equal(result[known], filled[known])
+    np.testing.assert_array_equal(result[:11], filled[:11])  # the gap before the key has no snap: unchanged
+
+
+def test_a_child_is_taken_back_in_world_space_with_its_snapping_parent():
+    base = turning(21, np.array([0.0, 1.0, 1.0, 1.0]))
+    known = keyed_every(21, 10)
+    filled = base.copy()
+    # the thigh snaps at frame 5 and the foot snaps on its own at frame 15
+    filled[5:10, 1] = rotations.quaternion_multiply(filled[5:10, 1], rotations.axis_angle_to_quaternion([0.8, 0, 0]))
+    filled[15:20, 3] = rotations.quaternion_multiply(filled[15:20, 3], rotations.axis_angle_to_quaternion([0, 0.7, 0]))
+    result = snaps.without_new_snaps(filled, base, known, CHAIN)
+    assert world_turns(result).max() <= snaps.SNAP_DEGREES
+
+
+def test_turns_the_base_has_too_are_kept():
+    # the curves turn the shin 40 degrees between frames 14 and 15; the fill turns it 35 and then 5
+    def shin_at(degrees):
+        quaternions = np.tile([1.0, 0.0, 0.0, 0.0], (21, CHAIN.num_joints, 1))
+        quaternions[:, 2] = rotations.axis_angle_to_quaternion(np.radians(degrees)[:, None] * [1.0, 0.0, 0.0])
+        return quaternions
+
+    base = shin_at(np.where(np.arange(21) >= 15, 40.0, 0.0))
+    filled = shin_at(np.select([np.arange(21) == 15, np.arange(21) > 15], [35.0, 40.0], 0.0))
+    assert world_turns(filled)[14, 2] > snaps.SNAP_DEGREES
+    np.testing.assert_array_equal(snaps.without_new_snaps(filled, base, keyed_every(21, 10), CHAIN), filled)
