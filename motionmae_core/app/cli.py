@@ -254,6 +254,8 @@ def _blender_methods() -> dict:
 def pack(data_dir: Path, pack_path: Path, split: str, dataset: str | None, onto: Path | None):
     """Write one split of a BVH folder as a single compact file (a clip pack): `train ... --data
     PACK` reads it in place of the folder, e.g. on a training machine the BVH files are not on."""
+    if onto is not None and dataset is not None:
+        raise click.UsageError("--dataset names a BVH folder's files; with --onto, DATA_DIR is Human3.6M's")
     _check_output_file(pack_path, "PACK")
     try:
         with _staged_file(pack_path) as staged:

@@ -227,6 +227,15 @@ def test_pack_refuses_a_take_with_nan(bandai_folder, tmp_path):
     assert not (tmp_path / "train.npz").exists()
 
 
+def test_pack_refuses_a_naming_scheme_for_human36m(bandai_folder, tmp_path):
+    result = CliRunner().invoke(
+        main,
+        ["pack", str(bandai_folder), str(tmp_path / "h36m.npz"), "--onto", str(bandai_folder), "--dataset", "bandai"],
+    )
+    assert result.exit_code == 2 and "with --onto, DATA_DIR is Human3.6M's" in result.output, result.output
+    assert not (tmp_path / "h36m.npz").exists()
+
+
 def test_pack_refuses_a_folder_it_cannot_write_before_reading(bandai_folder, tmp_path, monkeypatch):
     (tmp_path / "a_file").write_text("")
     cases = {
