@@ -33,16 +33,15 @@ def without_new_snaps(filled: np.ndarray, base: np.ndarray, known: np.ndarray, s
     (T, J)) where its bone turns by more than SNAP_DEGREES in a frame, more than ``base`` (T, J, 4; equal to
     ``filled`` at the keys) turns it there, its world rotation slerped back towards ``base``'s by the first of
     SHARES_TRIED that turns it no more than that."""
-    if len(filled) < 2:
-        return filled
     base_world = forward_kinematics_quaternion(base, np.zeros((len(base), 3)), skeleton)[0]
     base_turns = one_frame_turns(base_world)
     result = filled.copy()
     world = np.empty_like(filled)
+    unturned = np.broadcast_to([1.0, 0.0, 0.0, 0.0], (len(filled), 4))  # above the root
     for joint in range(skeleton.num_joints):
         parent = skeleton.parents[joint]
-        parent_world = world[:, parent] if parent >= 0 else None
-        in_world = _world(parent_world, result[:, joint])
+        parent_world = world[:, parent] if parent >= 0 else unturned
+        in_world = rotations.quaternion_multiply(parent_world, result[:, joint])
         turns = one_frame_turns(in_world)
         # a step from frame t to t + 1 lies in the gap after the joint's last key at or before t
         step_gaps = np.cumsum(known[:, joint])[:-1]
@@ -58,16 +57,7 @@ def without_new_snaps(filled: np.ndarray, base: np.ndarray, known: np.ndarray, s
                 in_world[frames] = rotations.quaternion_slerp(base_world[frames, joint], snapping, share)
                 if one_frame_turns(in_world)[steps].max() <= allowed:
                     break
-            result[frames, joint] = _local(None if parent_world is None else parent_world[frames], in_world[frames])
+            parent_inverse = rotations.quaternion_invert(parent_world[frames])
+            result[frames, joint] = rotations.quaternion_multiply(parent_inverse, in_world[frames])
         world[:, joint] = in_world
     return result
-
-
-def _world(parent_world: np.ndarray | None, local: np.ndarray) -> np.ndarray:
-    return local if parent_world is None else rotations.quaternion_multiply(parent_world, local)
-
-
-def _local(parent_world: np.ndarray | None, in_world: np.ndarray) -> np.ndarray:
-    if parent_world is None:
-        return in_world
-    return rotations.quaternion_multiply(rotations.quaternion_invert(parent_world), in_world)
