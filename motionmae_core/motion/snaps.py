@@ -3,10 +3,14 @@
 A model far from its training data (an in-place run, say) can put the frame next to a key in a pose the key
 is not near: the bone then turns 40-55 degrees in one frame, which an animator sees at once and no curve
 through the same keys does. :func:`without_new_snaps` takes such a joint, in such a gap between its keys, back
-towards the base it was weighed against (the take's curves, or the first guess) until it turns no more in a
-frame than SNAP_DEGREES or the base's own largest turn in that gap. Turns are of the bones' world rotations,
-as an animator sees them, and so is the way back (a foot's local rotation taken back alone still snaps with
-its shin); the joints are taken from the root down, each on its parent's final rotations.
+towards the base it was weighed against (the take's curves, or the first guess) and, where that is not enough,
+on towards the even turn from one key to the next, until it turns no more in a frame than SNAP_DEGREES or that
+even turn's per frame: no more than the keys make any motion through them turn in some frame of the gap (the
+turns along a gap add up to at least the turn between its keys), so no snap the motion the keys were taken from
+lacks. Beyond a joint's outermost keys, where no key bounds it, the base's own largest turn there is allowed.
+Turns are of the bones' world rotations, as an animator sees them, and so is the way back (a foot's local
+rotation taken back alone still snaps with its shin); the joints are taken from the root down, each on its
+parent's final rotations.
 """
 
 from __future__ import annotations
@@ -16,10 +20,12 @@ import numpy as np
 from . import rotations
 from .skeleton import Skeleton, forward_kinematics_quaternion
 
-# A one-frame turn larger than this (at the take's rate) is a snap unless the base turns so in the same gap.
+# A one-frame turn larger than this (at the take's rate) is a snap unless the keys around it force it.
 SNAP_DEGREES = 30.0
-# The shares of the model's rotation tried, in turn, where the whole of it snaps (0: the base's).
+# The shares of the rotation tried, in turn, on each way back (towards the base, then towards the even turn).
 SHARES_TRIED = (0.75, 0.5, 0.25, 0.0)
+# Slack for rounding in the even turn's own per-frame turns, in degrees.
+ROUNDING_DEGREES = 1e-6
 
 
 def one_frame_turns(quaternions: np.ndarray) -> np.ndarray:
@@ -30,9 +36,10 @@ def one_frame_turns(quaternions: np.ndarray) -> np.ndarray:
 
 def without_new_snaps(filled: np.ndarray, base: np.ndarray, known: np.ndarray, skeleton: Skeleton) -> np.ndarray:
     """``filled`` (T, J, 4) local quaternions, with each joint's rotations in a gap between its keys (``known``
-    (T, J)) where its bone turns by more than SNAP_DEGREES in a frame, more than ``base`` (T, J, 4; equal to
-    ``filled`` at the keys) turns it there, its world rotation slerped back towards ``base``'s by the first of
-    SHARES_TRIED that turns it no more than that."""
+    (T, J)) where its bone turns by more than SNAP_DEGREES in a frame, and more than the even turn between the
+    gap's keys turns it per frame, its world rotation slerped back towards ``base``'s (T, J, 4; equal to
+    ``filled`` at the keys), then from there towards the even turn, by the first of SHARES_TRIED that turns it
+    no more than that; beyond the outermost keys, towards ``base``'s, within the base's largest turn there."""
     base_world = forward_kinematics_quaternion(base, np.zeros((len(base), 3)), skeleton)[0]
     base_turns = one_frame_turns(base_world)
     result = filled.copy()
@@ -43,18 +50,27 @@ def without_new_snaps(filled: np.ndarray, base: np.ndarray, known: np.ndarray, s
         parent_world = world[:, parent] if parent >= 0 else unturned
         in_world = rotations.quaternion_multiply(parent_world, result[:, joint])
         turns = one_frame_turns(in_world)
-        # a step from frame t to t + 1 lies in the gap after the joint's last key at or before t
+        # a step from frame t to t + 1 lies in gap g, after the joint's g-th key (g: its keys at or before t)
+        keys = np.flatnonzero(known[:, joint])
         step_gaps = np.cumsum(known[:, joint])[:-1]
         for gap in np.unique(step_gaps[turns > SNAP_DEGREES]):
             steps = step_gaps == gap
-            allowed = max(SNAP_DEGREES, float(base_turns[steps, joint].max()))
-            if turns[steps].max() <= allowed:
-                continue
             frames = np.flatnonzero(np.append(steps, False) | np.insert(steps, 0, False))
             frames = frames[~known[frames, joint]]
-            snapping = in_world[frames]
-            for share in SHARES_TRIED:
-                in_world[frames] = rotations.quaternion_slerp(base_world[frames, joint], snapping, share)
+            snapping, towards_base = in_world[frames], base_world[frames, joint]
+            tries = [rotations.quaternion_slerp(towards_base, snapping, share) for share in SHARES_TRIED]
+            if 0 < gap < len(keys):
+                first, last = keys[gap - 1], keys[gap]
+                even_turn = one_frame_turns(in_world[[first, last]])[0] / (last - first)
+                allowed = max(SNAP_DEGREES, float(even_turn) + ROUNDING_DEGREES)
+                even = rotations.quaternion_slerp(in_world[first], in_world[last], (frames - first) / (last - first))
+                tries += [rotations.quaternion_slerp(even, towards_base, share) for share in SHARES_TRIED]
+            else:
+                allowed = max(SNAP_DEGREES, float(base_turns[steps, joint].max()))
+            if turns[steps].max() <= allowed:
+                continue
+            for rotation in tries:  # the last one always fits
+                in_world[frames] = rotation
                 if one_frame_turns(in_world)[steps].max() <= allowed:
                     break
             parent_inverse = rotations.quaternion_invert(parent_world[frames])

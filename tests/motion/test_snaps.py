@@ -1,6 +1,7 @@
 """A fill keeps no one-frame bone turn over SNAP_DEGREES that the curves it replaces lack."""
 
 import numpy as np
+import pytest
 
 from motionmae_core.motion import rotations, snaps
 from motionmae_core.motion.skeleton import Skeleton, forward_kinematics_quaternion
@@ -54,14 +55,40 @@ def test_a_child_is_taken_back_in_world_space_with_its_snapping_parent():
     assert world_turns(result).max() <= snaps.SNAP_DEGREES
 
 
-def test_turns_the_base_has_too_are_kept():
-    # the curves turn the shin 40 degrees between frames 14 and 15; the fill turns it 35 and then 5
-    def shin_at(degrees):
-        quaternions = np.tile([1.0, 0.0, 0.0, 0.0], (21, CHAIN.num_joints, 1))
-        quaternions[:, 2] = rotations.axis_angle_to_quaternion(np.radians(degrees)[:, None] * [1.0, 0.0, 0.0])
-        return quaternions
+def shin_at(degrees: np.ndarray) -> np.ndarray:
+    """(T, J, 4): the shin turned about X by ``degrees`` (T,) per frame, every other joint at rest."""
+    quaternions = np.tile([1.0, 0.0, 0.0, 0.0], (len(degrees), CHAIN.num_joints, 1))
+    quaternions[:, 2] = rotations.axis_angle_to_quaternion(np.radians(degrees)[:, None] * [1.0, 0.0, 0.0])
+    return quaternions
 
+
+def test_turns_the_keys_force_are_kept():
+    # keys at 10 and 12, 80 degrees apart: any motion through them turns the shin 40 degrees in some frame
+    known = keyed_every(21, 10)
+    known[12] = True
+    filled = shin_at(np.select([np.arange(21) == 11, np.arange(21) > 11], [38.0, 80.0], 0.0))
+    assert world_turns(filled)[11, 2] == pytest.approx(42.0)
+    result = snaps.without_new_snaps(filled, shin_at(np.zeros(21)), known, CHAIN)
+    assert world_turns(result)[10:12, 2].max() == pytest.approx(40.0, abs=1e-4)  # the even turn's
+    even = shin_at(np.select([np.arange(21) == 11, np.arange(21) > 11], [40.0, 80.0], 0.0))
+    np.testing.assert_array_equal(snaps.without_new_snaps(even, shin_at(np.zeros(21)), known, CHAIN), even)
+
+
+def test_a_snap_of_the_base_that_the_keys_do_not_force_is_taken_back_too():
+    # the curves turn the shin 40 degrees between frames 14 and 15, the keys at 10 and 20 by 40 in all;
+    # the fill turns it 35 and then 5
     base = shin_at(np.where(np.arange(21) >= 15, 40.0, 0.0))
     filled = shin_at(np.select([np.arange(21) == 15, np.arange(21) > 15], [35.0, 40.0], 0.0))
+    known = keyed_every(21, 10)
     assert world_turns(filled)[14, 2] > snaps.SNAP_DEGREES
-    np.testing.assert_array_equal(snaps.without_new_snaps(filled, base, keyed_every(21, 10), CHAIN), filled)
+    result = snaps.without_new_snaps(filled, base, known, CHAIN)
+    assert world_turns(result).max() <= snaps.SNAP_DEGREES
+    np.testing.assert_array_equal(result[known], filled[known])
+
+
+def test_beyond_the_last_key_the_bases_own_turns_are_allowed():
+    base = shin_at(np.where(np.arange(21) >= 15, 40.0, 0.0))
+    filled = shin_at(np.select([np.arange(21) == 15, np.arange(21) > 15], [35.0, 40.0], 0.0))
+    known = keyed_every(21, 10)
+    known[20] = False  # frames 11-20 come after the last key
+    np.testing.assert_array_equal(snaps.without_new_snaps(filled, base, known, CHAIN), filled)
