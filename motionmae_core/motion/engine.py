@@ -246,6 +246,9 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
         )
         root_weight = in_proportion * evidence.root_weight(root_change)
         pose_weight = in_proportion * evidence.pose_weight(float(pose_changes[correctable].mean()))
+        if curves is not None and evidence.frames >= FRAMES_TO_TELL:
+            root_weight *= _clear_gain_weight(evidence.root_miss_left)
+            pose_weight *= _clear_gain_weight(evidence.pose_miss_left)
     elif correctable.any() and curves is not None and not prior_frames:
         # another body, and no key to hold out: nothing shows that the model beats the curves (as with fewer
         # than FRAMES_TO_TELL held-out keys; the rig benchmark's 22-frame zombie run keyed every 20: 1.002x)
@@ -492,6 +495,15 @@ SURE_ERRORS = 2.0
 LARGEST_CHANGE = 2.0
 SMALLEST_CHANGE = 0.05
 NOTHING_TO_ADD = 0.02
+# Against the take's curves (what the animator has), a correction must take away at least this share of their
+# squared miss at the held-out keys, told by FRAMES_TO_TELL of them or more, to be kept at all, and twice it to
+# be kept whole: a gain smaller than that, in gaps twice the take's, is no sign of one in the take's own gaps.
+# (The rig benchmark, a model averaged towards one fine-tuned on Bandai-Namco-1 and Human3.6M: a standing wave
+# on the model's own body, its root moved by 0.05 % of the body's size for a 7 % gain at five held-out keys,
+# 1.0035x Bezier's error at keys every 20 frames, a basketball take on another body 1.0004x for a 5.6 % gain;
+# both 1.000x with this, the other rows within 0.3 % either way, the third-party medians 0.788 / 0.959 / 1.000
+# -> 0.778 / 0.959 / 1.000. 0.1 is the one value tried.)
+SMALLEST_CLEAR_GAIN = 0.1
 
 
 # Where the keys lie twice as close, the first guess misses the motion by a fraction of what it misses with
@@ -585,6 +597,12 @@ class HeldOutEvidence:
             return min(share, LARGEST_CHANGE * guess_error / mean_change)
         small = (mean_change / guess_error - NOTHING_TO_ADD) / (SMALLEST_CHANGE - NOTHING_TO_ADD)
         return share * float(np.clip(small, 0.0, 1.0))
+
+
+def _clear_gain_weight(miss_left: float) -> float:
+    """0 where the correction takes away less than SMALLEST_CLEAR_GAIN of the miss (1 - ``miss_left``), rising
+    to 1 at twice that."""
+    return float(np.clip((1.0 - miss_left - SMALLEST_CLEAR_GAIN) / SMALLEST_CLEAR_GAIN, 0.0, 1.0))
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,8 @@ towards the base it was weighed against (the take's curves, or the first guess) 
 on towards the even turn from one key to the next, until it turns no more in a frame than SNAP_DEGREES or that
 even turn's per frame: no more than the keys make any motion through them turn in some frame of the gap (the
 turns along a gap add up to at least the turn between its keys), so no snap the motion the keys were taken from
-lacks. Beyond a joint's outermost keys, where no key bounds it, the base's own largest turn there is allowed.
+lacks. Beyond a joint's outermost keys, where no key bounds it, the base's own largest turn there is allowed;
+and a gap where the fill is the base is left as it is (the take's own curves, where the model was not trusted).
 Turns are of the bones' world rotations, as an animator sees them, and so is the way back (a foot's local
 rotation taken back alone still snaps with its shin); the joints are taken from the root down, each on its
 parent's final rotations.
@@ -26,6 +27,8 @@ SNAP_DEGREES = 30.0
 SHARES_TRIED = (0.75, 0.5, 0.25, 0.0)
 # Slack for rounding in the even turn's own per-frame turns, in degrees.
 ROUNDING_DEGREES = 1e-6
+# Rotations whose quaternions' dot product is within this of 1 are the same rotation.
+UNCHANGED = 1e-12
 
 
 def one_frame_turns(quaternions: np.ndarray) -> np.ndarray:
@@ -58,6 +61,8 @@ def without_new_snaps(filled: np.ndarray, base: np.ndarray, known: np.ndarray, s
             frames = np.flatnonzero(np.append(steps, False) | np.insert(steps, 0, False))
             frames = frames[~known[frames, joint]]
             snapping, towards_base = in_world[frames], base_world[frames, joint]
+            if np.abs((snapping * towards_base).sum(-1)).min() > 1.0 - UNCHANGED:
+                continue  # the base's own turns: the take's curves, left as they are where the fill keeps them
             tries = [rotations.quaternion_slerp(towards_base, snapping, share) for share in SHARES_TRIED]
             if 0 < gap < len(keys):
                 first, last = keys[gap - 1], keys[gap]

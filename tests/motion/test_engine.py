@@ -648,3 +648,30 @@ def test_a_model_that_changes_dense_keys_as_much_as_sparse_ones_leaves_the_first
     unchecked = engine.fill_motion(motion, known, TurningModel(motion.skeleton, angle=0.002, power=2))
     np.testing.assert_array_equal(proportionate.local_quaternions, unchecked.local_quaternions)
     assert np.abs(proportionate.local_quaternions - guess_quaternions).max() > 1e-4
+
+
+def test_against_the_curves_a_correction_that_gains_little_on_the_held_out_keys_is_left_out(monkeypatch):
+    """Held-out keys that the model's whole correction misses by 95 % of the curves' squared miss (a gain
+    below SMALLEST_CLEAR_GAIN, no sign of one in the take's own gaps) leave the fill on the curves; at
+    85 % it keeps half its weight, at 50 % all of it. Without curves (the first guess as the base) the
+    gain is not asked for."""
+    motion = make_motion(num_frames=170)
+    known = every_kth_frame(170, 4, 10)
+    curves = engine.BezierCurves(motion, known)
+    model = ShiftingModel(motion.skeleton, step=(0.0, 0.5, 0.0))
+    unknown = ~known[:, 0]
+
+    def root_lift(miss_left: float, curves=curves) -> float:
+        """The share of the model's root step kept, the way from the base to the corrected root (least squares)."""
+        evidence = engine.HeldOutEvidence(1.0, 1.0, 1.0, 1.0, miss_left, 1.0, bounds_the_gaps=True, frames=8)
+        monkeypatch.setattr(engine, "_held_out_evidence", lambda *args, **kwargs: evidence)
+        filled = engine.fill_motion(motion, known, model, curves)
+        guess_roots, _ = baselines.first_guess(motion.root_positions, motion.local_quaternions, known)
+        base_roots = guess_roots if curves is None else curves.motion.root_positions
+        kept, way = (filled.root_positions - base_roots)[unknown], (guess_roots + model.step - base_roots)[unknown]
+        return float((kept * way).sum() / (way * way).sum())
+
+    assert root_lift(0.95) == 0.0
+    assert root_lift(0.85) == pytest.approx(0.5)
+    assert root_lift(0.5) == pytest.approx(1.0)
+    assert root_lift(0.95, curves=None) == pytest.approx(1.0)

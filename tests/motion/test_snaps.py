@@ -92,3 +92,9 @@ def test_beyond_the_last_key_the_bases_own_turns_are_allowed():
     known = keyed_every(21, 10)
     known[20] = False  # frames 11-20 come after the last key
     np.testing.assert_array_equal(snaps.without_new_snaps(filled, base, known, CHAIN), filled)
+
+
+def test_a_gap_the_fill_leaves_as_the_base_keeps_the_bases_turns():
+    # where the model was not trusted the fill is the take's own curves, snaps and all: nothing to take back
+    base = shin_at(np.where(np.arange(21) >= 15, 40.0, 0.0))
+    np.testing.assert_array_equal(snaps.without_new_snaps(base.copy(), base, keyed_every(21, 10), CHAIN), base)
