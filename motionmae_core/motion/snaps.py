@@ -60,6 +60,8 @@ def without_new_snaps(filled: np.ndarray, base: np.ndarray, known: np.ndarray, s
             steps = step_gaps == gap
             frames = np.flatnonzero(np.append(steps, False) | np.insert(steps, 0, False))
             frames = frames[~known[frames, joint]]
+            if not len(frames):
+                continue  # a turn from one key to the next: the keys' own
             snapping, towards_base = in_world[frames], base_world[frames, joint]
             if np.abs((snapping * towards_base).sum(-1)).min() > 1.0 - UNCHANGED:
                 continue  # the base's own turns: the take's curves, left as they are where the fill keeps them

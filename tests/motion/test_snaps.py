@@ -98,3 +98,10 @@ def test_a_gap_the_fill_leaves_as_the_base_keeps_the_bases_turns():
     # where the model was not trusted the fill is the take's own curves, snaps and all: nothing to take back
     base = shin_at(np.where(np.arange(21) >= 15, 40.0, 0.0))
     np.testing.assert_array_equal(snaps.without_new_snaps(base.copy(), base, keyed_every(21, 10), CHAIN), base)
+
+
+def test_a_turn_from_one_key_to_the_next_is_the_keys_own():
+    keyed = shin_at(np.where(np.arange(21) >= 15, 40.0, 0.0))
+    known = keyed_every(21, 10)
+    known[14:16] = True  # the 40-degree turn lies between two keys, with no frame to fill between them
+    np.testing.assert_array_equal(snaps.without_new_snaps(keyed.copy(), shin_at(np.zeros(21)), known, CHAIN), keyed)
