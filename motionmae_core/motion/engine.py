@@ -501,8 +501,11 @@ NOTHING_TO_ADD = 0.02
 # (The rig benchmark, a model averaged towards one fine-tuned on Bandai-Namco-1 and Human3.6M: a standing wave
 # on the model's own body, its root moved by 0.05 % of the body's size for a 7 % gain at five held-out keys,
 # 1.0035x Bezier's error at keys every 20 frames, a basketball take on another body 1.0004x for a 5.6 % gain;
-# both 1.000x with this, the other rows within 0.3 % either way, the third-party medians 0.788 / 0.959 / 1.000
-# -> 0.778 / 0.959 / 1.000. 0.1 is the one value tried.)
+# both 1.000x with this, the other rows' ratios at most 0.3 % higher (a Mixamo dance at k = 20) and up to 3.7 %
+# lower, the third-party medians 0.788 / 0.959 / 1.000 -> 0.778 / 0.959 / 1.000. 0.1 is the one value tried;
+# asked also where the model may correct no frame or fewer keys are held out, it took a 120 fps run keyed every
+# 10 frames from its first guess to the curves, 0.46x -> 0.80x Bezier's, and an in-place run's helpful root step
+# on 2-3 held-out keys away, 0.73x -> 1.00x at k = 20.)
 SMALLEST_CLEAR_GAIN = 0.1
 
 
