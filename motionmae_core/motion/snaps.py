@@ -65,17 +65,19 @@ def without_new_snaps(filled: np.ndarray, base: np.ndarray, known: np.ndarray, s
             snapping, towards_base = in_world[frames], base_world[frames, joint]
             if np.abs((snapping * towards_base).sum(-1)).min() > 1.0 - UNCHANGED:
                 continue  # the base's own turns: the take's curves, left as they are where the fill keeps them
-            tries = [rotations.quaternion_slerp(towards_base, snapping, share) for share in SHARES_TRIED]
-            if 0 < gap < len(keys):
+            between_keys = 0 < gap < len(keys)
+            if between_keys:
                 first, last = keys[gap - 1], keys[gap]
                 even_turn = one_frame_turns(in_world[[first, last]])[0] / (last - first)
                 allowed = max(SNAP_DEGREES, float(even_turn) + ROUNDING_DEGREES)
-                even = rotations.quaternion_slerp(in_world[first], in_world[last], (frames - first) / (last - first))
-                tries += [rotations.quaternion_slerp(even, towards_base, share) for share in SHARES_TRIED]
             else:
                 allowed = max(SNAP_DEGREES, float(base_turns[steps, joint].max()))
             if turns[steps].max() <= allowed:
                 continue
+            tries = [rotations.quaternion_slerp(towards_base, snapping, share) for share in SHARES_TRIED]
+            if between_keys:
+                even = rotations.quaternion_slerp(in_world[first], in_world[last], (frames - first) / (last - first))
+                tries += [rotations.quaternion_slerp(even, towards_base, share) for share in SHARES_TRIED]
             for rotation in tries:  # the last one always fits
                 in_world[frames] = rotation
                 if one_frame_turns(in_world)[steps].max() <= allowed:
