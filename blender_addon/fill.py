@@ -94,7 +94,8 @@ class ArmatureMotion:
     rotations: list  # per joint, keys.Channels of the bone's rotation, or None
     root_location: keys.Channels
     take: rig_fill.RigTake
-    rigify: rigify.RigifyTake | None = None  # a Rigify rig's deform bones: the bones above are its FK controls
+    rigify: rigify.RigifyTake | None = None  # a Rigify rig's deform bones: the bones above are what the fill reads
+    control_channels: list | None = None  # on a Rigify rig, keys.Channels of each of rigify.channels: what it keys
 
     @property
     def num_frames(self) -> int:
@@ -297,13 +298,15 @@ def _read_rigify_motion(armature, scene, fcurves, skeleton, extra_frames: int) -
         frame_time=scene.render.fps_base / scene.render.fps,
         name=armature.name,
     )
-    controls = [armature.pose.bones[control] if control else None for control in read.controls]
-    rotations = [
-        keys.bone_channels(fcurves, control, keys.rotation_property(control)) if control else None
-        for control in controls
-    ]
-    root_location = keys.bone_channels(fcurves, armature.pose.bones[rigify.ROOT_CONTROL], "location")
-    return ArmatureMotion(armature, first_frame, read.controls, rotations, root_location, take, read)
+    pose_bones = armature.pose.bones
+    channels = [keys.bone_channels(fcurves, pose_bones[c.control], c.property_name) for c in read.channels]
+    # per joint, the channel of its FK control's rotation (None in an IK limb, whose controls key it as a whole)
+    rotations = [None] * skeleton.num_joints
+    for control, channel in zip(read.channels, channels, strict=True):
+        if control.control in read.fk_controls:
+            rotations[control.joints[0]] = channel
+    root_location = channels[0]  # the torso's
+    return ArmatureMotion(armature, first_frame, bones, rotations, root_location, take, read, channels)
 
 
 def _scope_rows(data: ArmatureMotion, scope: str, scene) -> np.ndarray:
@@ -316,7 +319,7 @@ def _scope_rows(data: ArmatureMotion, scope: str, scene) -> np.ndarray:
             raise MotionMAEError("The scene has no preview range: set one, or fill all gaps")
         first, last = scene.frame_preview_start, scene.frame_preview_end
     elif scope == "SELECTED":
-        channels = [rotation for rotation in data.rotations if rotation] + [data.root_location]
+        channels = data.control_channels or [rotation for rotation in data.rotations if rotation] + [data.root_location]
         selected = np.unique(np.concatenate([channel.keyed_frames(selected_only=True) for channel in channels]))
         if len(selected) < 2:
             raise MotionMAEError("Select keys on at least two frames to fill the gaps between them")
@@ -328,12 +331,18 @@ def _scope_rows(data: ArmatureMotion, scope: str, scene) -> np.ndarray:
 
 
 def _bone_rows(data: ArmatureMotion, selected_bones_only: bool) -> np.ndarray:
-    """(J,) the joints whose bones may get keys: animated ones, and only selected ones if asked."""
+    """(J,) the joints whose bones may get keys: animated ones, and only selected ones if asked (on a Rigify
+    rig, a joint whose keys a selected control carries)."""
     pose_bones = data.armature.pose.bones
+
+    def selected(joint: int) -> bool:
+        bones = data.rigify.controls_of(joint) if data.rigify is not None else [data.bones[joint]]
+        return any(keys.is_selected(pose_bones[bone]) for bone in bones if bone)
+
     return np.array(
         [
-            bool(data.animated[joint]) and (not selected_bones_only or keys.is_selected(pose_bones[bone]))
-            for joint, bone in enumerate(data.bones)
+            bool(data.animated[joint]) and (not selected_bones_only or selected(joint))
+            for joint in range(len(data.bones))
         ]
     )
 
@@ -375,7 +384,8 @@ def _write(data: ArmatureMotion, filled: rig_fill.RigFill, style: keys.KeyStyle,
 def _write_rigify_controls(
     data: ArmatureMotion, filled: rig_fill.RigFill, style: keys.KeyStyle, scene, progress
 ) -> None:
-    """:func:`_write` on a Rigify rig: the FK controls keyed so that the deform bones take the filled pose."""
+    """:func:`_write` on a Rigify rig: its controls keyed so that the deform bones take the filled pose, each
+    channel where any joint it carries gets keys."""
     read, mapping, write = data.rigify, data.take.mapping, filled.write
     quaternions, locations = read.quaternions.copy(), read.locations.copy()
     for joint, values in enumerate(filled.rotations):
@@ -386,18 +396,15 @@ def _write_rigify_controls(
     frames = data.first_frame + np.arange(data.num_frames)
     targets = retarget.basis_to_pose(read.rig, quaternions[rows], locations[rows])
     try:
-        rotations, root_locations = rigify.solve_controls(scene, read, frames[rows], targets, progress)
+        solved = rigify.solve_controls(scene, read, frames[rows], targets, progress)
     except rigify.RigifyError as error:
         raise MotionMAEError(str(error)) from None
-    for joint, channels in enumerate(data.rotations):
-        if channels is not None and write[:, joint].any():
-            written = write[rows, joint]
-            keyed = frames[data.keyed[:, joint]]
-            keys.insert_keys(channels, frames[rows][written], rotations[joint][written], style, keyed)
-    if write[:, 0].any():
-        written = write[rows, 0]
-        keyed = frames[data.keyed[:, 0]]
-        keys.insert_keys(data.root_location, frames[rows][written], root_locations[written], style, keyed)
+    for control, channels, values in zip(read.channels, data.control_channels, solved, strict=True):
+        joints = list(control.joints)
+        written = write[rows][:, joints].any(axis=1)
+        if written.any():
+            keyed = frames[data.keyed[:, joints].any(axis=1)]
+            keys.insert_keys(channels, frames[rows][written], values[written], style, keyed)
 
 
 def fill_gaps(

@@ -64,7 +64,7 @@ RIGS_DEV = "rigs-dev"
 BANDAI_2 = Path("bandai-namco") / "Bandai-Namco-Research-Motiondataset-2" / "data"
 # test-split files (int(NNN) % 5 == 0): a walk, a wave and a run
 BANDAI_CLIPS = ("dataset-2_walk_normal_005", "dataset-2_wave-both-hands_normal_005", "dataset-2_run_normal_005")
-BANDAI_VARIANTS = ("imported", "fbx_like", "fps60", "in_place", "mixamo_names", "rigify")
+BANDAI_VARIANTS = ("imported", "fbx_like", "fps60", "in_place", "mixamo_names", "rigify", "rigify_ik")
 # the bones holding each limb's IK-FK switch on the rig Rigify generates from its human metarig
 RIGIFY_LIMB_SWITCHES = ("upper_arm_parent.L", "upper_arm_parent.R", "thigh_parent.L", "thigh_parent.R")
 # a glTF file holds many clips: the ones benchmarked
@@ -330,9 +330,10 @@ def _mixamo_names(armature) -> None:
 
 
 def _rigify(source, clip: Clip, first: int, last: int):
-    """The clip carried onto the rig Rigify generates from its human metarig: the limbs in FK, the FK controls
-    keyed on every frame so that the deform bones turn as the mocap's joints do (the source armature and the
-    metarig deleted)."""
+    """The clip carried onto the rig Rigify generates from its human metarig: the limbs in FK (``rigify``) or
+    left in IK as Rigify makes them (``rigify_ik``, the left arm with its pole), the controls keyed on every
+    frame so that the deform bones move as the mocap's joints do, as near as the rig goes (the source
+    armature and the metarig deleted)."""
     import addon_utils
 
     scene = bpy.context.scene
@@ -343,7 +344,9 @@ def _rigify(source, clip: Clip, first: int, last: int):
         bpy.ops.pose.rigify_generate()
     armature = next(obj for obj in scene.objects if obj.type == "ARMATURE" and obj not in (metarig, source))
     for switch in RIGIFY_LIMB_SWITCHES:
-        armature.pose.bones[switch]["IK_FK"] = 1.0
+        armature.pose.bones[switch]["IK_FK"] = rigify.IK if clip.variant == "rigify_ik" else rigify.FK
+    if clip.variant == "rigify_ik":  # one arm placed by its pole, the other limbs by their plane controls
+        armature.pose.bones[RIGIFY_LIMB_SWITCHES[0]]["pole_vector"] = True
     for obj in (source, metarig):
         bpy.data.objects.remove(obj)
     motion = bvh.read_bvh(clip.path)
@@ -362,19 +365,14 @@ def _rigify(source, clip: Clip, first: int, last: int):
     )
     quaternions[:, mapping.joint_bones[mapping.mapped]] = pose[:, mapping.mapped]
     locations[:, mapping.joint_bones[0]] = root_locations
-    rotations, torso_locations = rigify.solve_controls(
-        scene, take, frames, retarget.basis_to_pose(followed, quaternions, locations)
-    )
+    solved = rigify.solve_controls(scene, take, frames, retarget.basis_to_pose(followed, quaternions, locations))
     armature.animation_data_create()
     pose_bones = armature.pose.bones
     for row, frame in enumerate(frames):
-        for joint, control in enumerate(take.controls):
-            if control:
-                pose_bone = pose_bones[control]
-                setattr(pose_bone, keys.rotation_property(pose_bone), rotations[joint][row])
-                pose_bone.keyframe_insert(keys.rotation_property(pose_bone), frame=int(frame))
-        pose_bones[rigify.ROOT_CONTROL].location = torso_locations[row]
-        pose_bones[rigify.ROOT_CONTROL].keyframe_insert("location", frame=int(frame))
+        for channel, values in zip(take.channels, solved, strict=True):
+            pose_bone = pose_bones[channel.control]
+            setattr(pose_bone, channel.property_name, values[row])
+            pose_bone.keyframe_insert(channel.property_name, frame=int(frame))
     return armature
 
 
@@ -386,7 +384,7 @@ def make_variant(clip: Clip, armature, fcurves, first: int, last: int):
         _in_place(armature, fcurves, "Hips", first, last)
     elif clip.variant == "mixamo_names":
         _mixamo_names(armature)
-    elif clip.variant == "rigify":
+    elif clip.variant in ("rigify", "rigify_ik"):
         return _rigify(armature, clip, first, last)
     return armature
 

@@ -452,7 +452,7 @@ def deform_rig(rig: Rig, bones) -> Rig:
     )
 
 
-def _rigid(matrices: np.ndarray) -> np.ndarray:
+def rigid_poses(matrices: np.ndarray) -> np.ndarray:
     """4x4 matrices with their rotation part's scale (a stretched bone's) taken out."""
     rigid = np.array(matrices, dtype=np.float64)
     axes = rigid[..., :3, :3] / np.linalg.norm(rigid[..., :3, :3], axis=-2, keepdims=True)
@@ -474,7 +474,7 @@ def pose_to_basis(rig: Rig, pose_matrices: np.ndarray) -> tuple[np.ndarray, np.n
     """Armature-space pose matrices (T, N, 4, 4) of the rig's bones, as Blender evaluates them
     (``PoseBone.matrix``, constraints applied) -> the pose rotations (T, N, 4) and locations (T, N, 3) that
     put bones without constraints there (P_b = P_p B_p^-1 B_b [L_b Q_b]); a stretched bone's scale is left out."""
-    poses = _rigid(pose_matrices)
+    poses = rigid_poses(pose_matrices)
     parent_poses = poses[:, np.maximum(rig.parents, 0)]
     basis = np.linalg.inv(_pose_parent_frames(rig, parent_poses)) @ poses
     return rotations.matrix_to_quaternion(basis[..., :3, :3]), basis[..., :3, 3]

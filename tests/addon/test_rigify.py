@@ -1,12 +1,14 @@
-"""Fill Gaps and Predict Continuation on the rig Rigify generates, its FK controls keyed (issue 21).
+"""Fill Gaps and Predict Continuation on the rig Rigify generates, its controls keyed (issue 21).
 
-A Bandai-Namco-2 test clip is carried onto the generated rig's FK controls
-(the rig benchmark's ``rigify`` variant: the limbs in FK, a key on every
-frame so that the deform bones turn as the mocap's joints do); the
-animator's keys are every 10th of them. The fill must key the FK controls
-(the deform bones have no keys of their own), keep the animator's keys, and
-bring the deform bones closer to the mocap than Blender's own curves through
-the same keys; a limb left in IK is refused with nothing changed.
+A Bandai-Namco-2 test clip is carried onto the generated rig's controls
+(the rig benchmark's ``rigify`` variant: the limbs in FK; ``rigify_ik``: the
+limbs in IK as Rigify makes them, the left arm with its pole; a key on every
+frame so that the deform bones move as the mocap's joints do); the
+animator's keys are every 10th of them. The fill must key the controls the
+animator keys (the deform bones have no keys of their own), keep the
+animator's keys, and bring the deform bones closer to the mocap than
+Blender's own curves through the same keys; a limb between IK and FK is
+refused with nothing changed.
 """
 
 import numpy as np
@@ -19,21 +21,35 @@ FRAMES = 121  # 13 keys: enough held out of the take for the model to show it do
 K = 10
 
 
-@pytest.fixture(scope="module")
-def rigify_take(addon, bpy_module, bandai_dir):
+def _variant(bpy_module, bandai_dir, variant: str):
     """(the generated rig keyed on every frame, its ground-truth action, the model, the frames, the scored
-    bones), made once: each test fills a thinned copy of the ground truth."""
+    bones): each test fills a thinned copy of the ground truth."""
     skip_where_blender_crashes_at_exit(bpy_module, "Rigify")
     from blender_addon import fill, keys, rig_benchmark
 
     model = fill.resolve_method("")
     if isinstance(model, str):
         pytest.skip("this checkout ships no weights (motionmae_core/weights/*.npz)")
-    clip = rig_benchmark.Clip("walk", bandai_dir / f"{CLIP}.bvh", "rigify")
+    clip = rig_benchmark.Clip("walk", bandai_dir / f"{CLIP}.bvh", variant)
     source = rig_benchmark.import_clip(clip)
     first, last = rig_benchmark.key_span(keys.action_fcurves(source), FRAMES)
     rig = rig_benchmark.make_variant(clip, source, keys.action_fcurves(source), first, last)
     return rig, rig.animation_data.action, model, np.arange(first, last + 1), rig_benchmark.scored_rig(rig, model)
+
+
+@pytest.fixture(scope="module")
+def rigify_take(addon, bpy_module, bandai_dir):
+    """The rig with its limbs in FK, made once."""
+    return _variant(bpy_module, bandai_dir, "rigify")
+
+
+@pytest.fixture(scope="module")
+def rigify_ik_take(addon, bpy_module, bandai_dir, rigify_take):
+    """The rig with its limbs in IK, made once (after the FK rig, which it deletes)."""
+    import bpy
+
+    bpy.data.objects.remove(rigify_take[0])
+    return _variant(bpy_module, bandai_dir, "rigify_ik")
 
 
 @pytest.fixture(scope="module")
@@ -126,18 +142,16 @@ def test_predict_continuation_keys_the_fk_controls_after_the_last_key(rigify_tak
 @pytest.mark.blender
 @pytest.mark.real_data
 @pytest.mark.slow
-def test_a_limb_in_ik_is_refused_and_nothing_changes(rigify_take, bpy_module):
+def test_a_limb_between_ik_and_fk_is_refused_and_nothing_changes(rigify_take, bpy_module):
     from blender_addon import fill
 
     rig, truth_action, model, frames, _ = rigify_take
-    rig.pose.bones["upper_arm_parent.L"]["IK_FK"] = 0.0  # the left arm follows its IK controls
+    rig.pose.bones["upper_arm_parent.L"]["IK_FK"] = 0.5  # the left arm half in IK
     try:
         _thinned(rig, truth_action, frames)
         before = _control_keys(rig)
         poses = {bone.name: np.array(bone.matrix_basis) for bone in rig.pose.bones}
-        with pytest.raises(
-            fill.MotionMAEError, match=r"do not follow the FK controls .*upper_arm_fk\.L.*IK-FK at 1\.0"
-        ):
+        with pytest.raises(fill.MotionMAEError, match=r"upper_arm_parent\.L .* between IK and FK \(IK-FK 0\.50\)"):
             fill.fill_gaps(rig, bpy_module.context.scene, method=model)
     finally:
         rig.pose.bones["upper_arm_parent.L"]["IK_FK"] = 1.0
@@ -167,3 +181,37 @@ def test_a_bone_map_onto_controls_is_refused_with_what_to_map(rigify_take, bpy_m
         assert _control_keys(rig) == before
     finally:
         rig.data.motionmae_bone_map.clear()
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+@pytest.mark.slow
+def test_fill_gaps_in_ik_keys_the_ik_controls_and_beats_blenders_curves(rigify_ik_take, bpy_module):
+    """Rigify makes its limbs in IK: there the fill keys the hands' and feet's controls, each limb's plane
+    (the left arm's pole) and the toes', and no FK control of a limb."""
+    from blender_addon import fill, rig_benchmark
+
+    rig, truth_action, model, frames, scored = rigify_ik_take
+    truth = rig_benchmark.evaluate_pose(rig, truth_action, frames, scored)
+    action, keyed = _thinned(rig, truth_action, frames)
+    scored.hip_height = rig_benchmark.body_size(truth, scored)
+    bezier = rig_benchmark.evaluate_pose(rig, action, frames, scored)
+    before = _control_keys(rig)
+    ik_controls = {"hand_ik.L", "hand_ik.R", "foot_ik.L", "foot_ik.R", "toe_ik.L", "toe_ik.R"}
+    ik_controls |= {"upper_arm_ik_target.L", "upper_arm_ik.R", "thigh_ik.L", "thigh_ik.R"}
+    assert {path.split('"')[1] for path, _ in before} >= ik_controls
+    limb_fk = ("upper_arm_fk", "forearm_fk", "hand_fk", "thigh_fk", "shin_fk", "foot_fk", "toe_fk")
+    assert not any(control in path for path, _ in before for control in limb_fk)
+
+    report = fill.fill_gaps(rig, bpy_module.context.scene, method=model)
+    assert report.gaps == (FRAMES - 1) // K and report.bones == 21 and not report.kept_curves
+    after = _control_keys(rig)
+    assert set(after) == set(before)  # the same channels: no FK control of a limb, no deform bone
+    for channel, points in before.items():
+        assert set(points) <= set(after[channel])  # every animator's key as it was
+        assert len(after[channel]) == FRAMES
+    assert _quaternion_keys_flip(rig) == []
+    filled = rig_benchmark.evaluate_pose(rig, action, frames, scored)
+    model_error = rig_benchmark.frame_errors(filled, truth, scored.hip_height)[~keyed].mean()
+    bezier_error = rig_benchmark.frame_errors(bezier, truth, scored.hip_height)[~keyed].mean()
+    assert model_error < 0.8 * bezier_error  # 0.65x measured
