@@ -266,7 +266,7 @@ def read_armature_motion(armature, scene, method="spline", extra_frames: int = 0
 
 def _read_rigify_motion(armature, scene, fcurves, skeleton, extra_frames: int) -> ArmatureMotion:
     """:func:`read_armature_motion` on a Rigify rig: the deform bones' evaluated motion, keyed on every frame
-    where one of the armature's bones has a key; the bones read and written are the FK controls."""
+    where one of the armature's bones has a key; what is written, its controls (:mod:`.rigify`)."""
     bones = _joint_bones(armature, skeleton)
     all_frames = keys.keyed_frames(fcurves, armature.pose.bones)
     if len(all_frames) < 2:
@@ -387,11 +387,14 @@ def _write_rigify_controls(
     """:func:`_write` on a Rigify rig: its controls keyed so that the deform bones take the filled pose, each
     channel where any joint it carries gets keys."""
     read, mapping, write = data.rigify, data.take.mapping, filled.write
+    # the filled pose where it is written, the take's elsewhere: a control keyed in armature space (a hand's IK
+    # control) must reach its bone's place on the rig as the unwritten bones above it stay
     quaternions, locations = read.quaternions.copy(), read.locations.copy()
     for joint, values in enumerate(filled.rotations):
         if values is not None:
-            quaternions[:, mapping.joint_bones[joint]] = values
-    locations[:, mapping.joint_bones[0]] = filled.root_locations
+            written = write[:, joint]
+            quaternions[written, mapping.joint_bones[joint]] = values[written]
+    locations[write[:, 0], mapping.joint_bones[0]] = filled.root_locations[write[:, 0]]
     rows = write.any(axis=1)
     frames = data.first_frame + np.arange(data.num_frames)
     targets = retarget.basis_to_pose(read.rig, quaternions[rows], locations[rows])

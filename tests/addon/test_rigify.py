@@ -215,3 +215,39 @@ def test_fill_gaps_in_ik_keys_the_ik_controls_and_beats_blenders_curves(rigify_i
     model_error = rig_benchmark.frame_errors(filled, truth, scored.hip_height)[~keyed].mean()
     bezier_error = rig_benchmark.frame_errors(bezier, truth, scored.hip_height)[~keyed].mean()
     assert model_error < 0.8 * bezier_error  # 0.65x measured
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+@pytest.mark.slow
+def test_selected_bones_only_keys_the_selected_ik_limb_and_leaves_the_rest_of_the_rig(rigify_ik_take, bpy_module):
+    """Only the left hand's IK control selected: the left arm's controls get keys (its hand, its pole, its
+    chain's scale), every other channel keeps its keys, and the rest of the rig moves as before."""
+    from blender_addon import fill, rig_benchmark
+    from tests.addon.test_addon_fill import select_bone
+
+    rig, truth_action, model, frames, scored = rigify_ik_take
+    action, _ = _thinned(rig, truth_action, frames)
+    scored.hip_height = 1.0
+    before_pose = rig_benchmark.evaluate_pose(rig, action, frames, scored)
+    before = _control_keys(rig)
+    for pose_bone in rig.pose.bones:
+        select_bone(pose_bone, pose_bone.name == "hand_ik.L")
+    try:
+        fill.fill_gaps(rig, bpy_module.context.scene, method=model, selected_bones_only=True)
+    finally:
+        for pose_bone in rig.pose.bones:
+            select_bone(pose_bone, False)
+    after = _control_keys(rig)
+    changed = {path for path, component in after if after[path, component] != before[path, component]}
+    assert changed == {
+        'pose.bones["hand_ik.L"].location',
+        'pose.bones["hand_ik.L"].rotation_quaternion',
+        'pose.bones["upper_arm_ik_target.L"].location',
+        'pose.bones["upper_arm_ik.L"].scale',
+    }
+    filled_pose = rig_benchmark.evaluate_pose(rig, action, frames, scored)
+    moved = np.linalg.norm(filled_pose.positions - before_pose.positions, axis=-1).max(axis=0)
+    left_arm = np.isin(scored.bones, ["DEF-forearm.L", "DEF-hand.L"])  # their heads: the elbow and the wrist
+    assert left_arm.sum() == 2 and moved[left_arm].min() > 1e-3
+    np.testing.assert_allclose(moved[~left_arm], 0.0, atol=1e-5)
