@@ -163,6 +163,26 @@ def test_a_limb_between_ik_and_fk_is_refused_and_nothing_changes(rigify_take, bp
 @pytest.mark.blender
 @pytest.mark.real_data
 @pytest.mark.slow
+def test_an_animated_ik_fk_switch_is_refused_and_nothing_changes(rigify_take, bpy_module):
+    from blender_addon import fill, keys
+
+    rig, truth_action, model, frames, _ = rigify_take
+    _thinned(rig, truth_action, frames)
+    switch = rig.pose.bones["thigh_parent.R"]
+    switch.keyframe_insert('["IK_FK"]', frame=int(frames[0]))
+    try:
+        before = _control_keys(rig)
+        with pytest.raises(fill.MotionMAEError, match=r"IK-FK switch of 'rig' on thigh_parent\.R is animated"):
+            fill.fill_gaps(rig, bpy_module.context.scene, method=model)
+        assert _control_keys(rig) == before
+    finally:
+        fcurves = keys.action_fcurves(rig)
+        fcurves.remove(fcurves.find(switch.path_from_id('["IK_FK"]')))
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+@pytest.mark.slow
 def test_a_bone_map_onto_controls_is_refused_with_what_to_map(rigify_take, bpy_module):
     """The deform bones carry the motion the fill reads: a joint mapped by hand onto a control is refused,
     saying to map the deform bones, with nothing keyed."""
