@@ -81,14 +81,18 @@ IK, FK = 0.0, 1.0  # the values of Rigify's IK-FK switch
 # is set by where its middle is, not by its root bone's roll (:func:`_turn_plane`)
 PLANE_BEND = 5.0
 _SIDE = re.compile(r"(\.[LR])?$")
-# a bone this far (degrees) from the fill's direction once its control is keyed does not follow it
+# the rounds over the controls stop once every bone is within this many degrees of the fill's rotation
 FOLLOW_TOLERANCE = 0.5
+# a bone still this far (degrees) from the fill's direction once its control is keyed does not follow it (rounds
+# that stop where they gain no more can leave a bone just over FOLLOW_TOLERANCE: a Bandai-Namco walk in FK
+# keyed every 20 frames, 0.5 degrees on one frame, was refused)
+NOT_FOLLOWING = 2.0
 # in an IK limb, its root and middle bones: the end goes exactly where the fill has it (a planted foot stays
 # planted), but Rigify's IK chains may stretch (IK_Stretch, on by default) and Blender's solver then squashes or
 # stretches a bent limb a little instead of bending it just so (a Bandai-Namco walk on the generated rig: the
 # legs up to 0.7 % short; thighs and shins up to 3.2 degrees off the fill's direction, upper arms and forearms
 # up to 5.1)
-IK_FOLLOW_TOLERANCE = 10.0
+IK_NOT_FOLLOWING = 10.0
 # rounds over all the controls: one is exact where each bone follows its control alone; Rigify's lower spine,
 # which hangs from the torso's pivot, passes a little of the pelvis' twist to the bone above it, and an IK
 # limb's plane turns with its end
@@ -516,10 +520,10 @@ def solve_controls(scene, take: RigifyTake, frames, targets: np.ndarray, progres
     checked = [bone for bone in take.joint_bones if bone]
     # the control to name for a bone that does not follow, and how far off it may be
     named = {bone: control for control, bone in take.fk_controls.items()}
-    tolerance = dict.fromkeys(checked, FOLLOW_TOLERANCE)
+    tolerance = dict.fromkeys(checked, NOT_FOLLOWING)
     for limb in take.ik_limbs:
         named.update({bone: limb.end_control for bone in (*limb.bones, limb.tip_bone) if bone})
-        tolerance.update(dict.fromkeys(limb.bones[:2], IK_FOLLOW_TOLERANCE))
+        tolerance.update(dict.fromkeys(limb.bones[:2], IK_NOT_FOLLOWING))
     channels = take.channels
     saved = {name: pose_bones[name].matrix_basis.copy() for name in {channel.control for channel in channels}}
     values = [[] for _ in channels]
