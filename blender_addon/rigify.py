@@ -88,10 +88,10 @@ FOLLOW_TOLERANCE = 0.5
 # keyed every 20 frames, 0.5 degrees on one frame, was refused)
 NOT_FOLLOWING = 2.0
 # in an IK limb, its root and middle bones: the end goes exactly where the fill has it (a planted foot stays
-# planted), but Rigify's IK chains may stretch (IK_Stretch, on by default) and Blender's solver then squashes or
-# stretches a bent limb a little instead of bending it just so (a Bandai-Namco walk on the generated rig: the
-# legs up to 0.7 % short; thighs and shins up to 3.2 degrees off the fill's direction, upper arms and forearms
-# up to 5.1)
+# planted), but Rigify's IK chains may stretch (IK_Stretch, on by default) and Blender's solver then bends a
+# limb a little more or less than the fill does, even with the chain's scale set against it (a Bandai-Namco
+# walk on the generated rig, its ground truth and its fills at k = 5, 10 and 20: thighs and shins up to 2.8
+# degrees off the fill's direction, upper arms and forearms up to 4.6)
 IK_NOT_FOLLOWING = 10.0
 # rounds over all the controls: one is exact where each bone follows its control alone; Rigify's lower spine,
 # which hangs from the torso's pivot, passes a little of the pelvis' twist to the bone above it, and an IK
