@@ -91,7 +91,7 @@ class ArmatureMotion:
     armature: object
     first_frame: int
     bones: list  # per joint, the bone's name or None
-    rotations: list  # per joint, keys.Channels of the bone's rotation, or None
+    rotations: list  # per joint, keys.Channels of the bone's rotation, or None (on a Rigify rig: control_channels)
     root_location: keys.Channels
     take: rig_fill.RigTake
     rigify: rigify.RigifyTake | None = None  # a Rigify rig's deform bones: the bones above are what the fill reads
@@ -300,13 +300,9 @@ def _read_rigify_motion(armature, scene, fcurves, skeleton, extra_frames: int) -
     )
     pose_bones = armature.pose.bones
     channels = [keys.bone_channels(fcurves, pose_bones[c.control], c.property_name) for c in read.channels]
-    # per joint, the channel of its FK control's rotation (None in an IK limb, whose controls key it as a whole)
-    rotations = [None] * skeleton.num_joints
-    for control, channel in zip(read.channels, channels, strict=True):
-        if control.control in read.fk_controls:
-            rotations[control.joints[0]] = channel
-    root_location = channels[0]  # the torso's
-    return ArmatureMotion(armature, first_frame, bones, rotations, root_location, take, read, channels)
+    # no rotation channel per joint: the controls' channels (the torso's location first) carry the joints' keys
+    no_rotations = [None] * skeleton.num_joints
+    return ArmatureMotion(armature, first_frame, bones, no_rotations, channels[0], take, read, channels)
 
 
 def _scope_rows(data: ArmatureMotion, scope: str, scene) -> np.ndarray:
