@@ -14,9 +14,11 @@ turns with its control twist and all, where the segments share the twist.
 Writing goes the other way, on each frame to key, with Blender's own
 evaluation (``view_layer.update``) in between carrying each change through
 the rig's constraints, whatever they are. The FK controls of
-:data:`FK_CONTROLS` are turned, those higher in the rig first, each by the
-turn that takes its deform bone's evaluated rotation to the fill's, and
-``torso`` is moved by what the hips' deform bone is off. A limb in IK (its
+:data:`FK_CONTROLS` are turned, each after those that carry it (found once
+per fill by turning each a little), each by the turn that takes its deform
+bone's rotation to the fill's, and ``torso`` is moved by what the hips'
+deform bone is off; all of them in one evaluation, each set off by what the
+controls before it will move it. A limb in IK (its
 IK-FK switch at 0.0, Rigify's default) is keyed on its IK controls
 (:data:`LIMBS`): the hand's or foot's control moved with what that bone is
 off, then the limb's plane turned about the line from its root to its end
@@ -32,7 +34,7 @@ from dataclasses import dataclass
 
 import bpy
 import numpy as np
-from mathutils import Euler, Matrix, Quaternion
+from mathutils import Euler, Matrix, Quaternion, Vector
 
 from . import keys
 from .bone_map import armature_rig
@@ -97,6 +99,8 @@ IK_NOT_FOLLOWING = 10.0
 # which hangs from the torso's pivot, passes a little of the pelvis' twist to the bone above it, and an IK
 # limb's plane turns with its end
 SWEEPS = 4
+# radians a control is turned by to see what it carries
+NUDGE = 0.1
 
 
 class RigifyError(Exception):
@@ -334,14 +338,44 @@ def read_take(armature, scene, joint_bones: list[str | None], frames: np.ndarray
     )
 
 
-def _levels(armature, controls: list[str]) -> list[list[str]]:
-    """The controls grouped by how many of the others are above them, the highest first."""
-    if not controls:
-        return []
+def _carried(armature, controls: list[str], bones: list[str]) -> dict[str, set[str]]:
+    """Per control, those of ``controls`` and ``bones`` that move with it as one piece, found by turning it a
+    little and letting Blender evaluate the rig: whatever parents and constraints carry them (Rigify's lower
+    spine hangs from the torso's pivot, not from the spine above it)."""
+    update = bpy.context.view_layer.update
     pose_bones = armature.pose.bones
-    chosen = set(controls)
-    depth = {name: sum(parent.name in chosen for parent in pose_bones[name].parent_recursive) for name in controls}
-    return [[name for name in controls if depth[name] == level] for level in range(max(depth.values()) + 1)]
+    names = list(dict.fromkeys([*controls, *bones]))
+    before = {name: np.array(pose_bones[name].matrix) for name in names}
+    carried = {}
+    for control in controls:
+        basis = pose_bones[control].matrix_basis.copy()
+        nudge = _about(
+            before[control][:3, 3], np.array(Matrix.Rotation(NUDGE, 3, Vector((1.0, 1.0, 1.0)).normalized()))
+        )
+        pose_bones[control].matrix = Matrix((nudge @ before[control]).tolist())
+        update()
+        after = {name: np.array(pose_bones[name].matrix) for name in names}
+        carried[control] = {
+            name
+            for name in names
+            if np.abs(after[name] - nudge @ before[name]).max() < np.abs(after[name] - before[name]).max()
+        }
+        pose_bones[control].matrix_basis = basis
+    update()
+    return carried
+
+
+def _order(controls: list[str], carried: dict[str, set[str]]) -> list[str]:
+    """The controls, each after those that carry it."""
+    return sorted(controls, key=lambda name: sum(name in carried[other] for other in controls if other != name))
+
+
+def _about(point: np.ndarray, turn: np.ndarray) -> np.ndarray:
+    """The armature-space transform (4, 4) that turns by ``turn`` (3, 3) about ``point``."""
+    transform = np.eye(4)
+    transform[:3, :3] = turn
+    transform[:3, 3] = point - turn @ point
+    return transform
 
 
 def _rotation(matrix) -> np.ndarray:
@@ -442,10 +476,10 @@ def _bend_as_the_fill(armature, limb: IkLimb, targets: dict) -> None:
     control.scale = np.array(control.scale) * np.sqrt(max(now, 1e-12) / max(reach(*wanted), 1e-12))
 
 
-def _move_root(armature, root_bone: str, target_head: np.ndarray) -> None:
+def _move_root(armature, offset: np.ndarray) -> None:
     pose_bones = armature.pose.bones
     matrix = np.array(pose_bones[ROOT_CONTROL].matrix)
-    matrix[:3, 3] += target_head - np.array(pose_bones[root_bone].matrix)[:3, 3]
+    matrix[:3, 3] += offset
     pose_bones[ROOT_CONTROL].matrix = Matrix(matrix.tolist())
 
 
@@ -476,18 +510,36 @@ def _channel_value(pose_bone, property_name: str, reference) -> tuple[float, ...
     return tuple(basis.to_euler(mode, Euler(reference)))
 
 
-def _sweep(armature, take: RigifyTake, levels, target: dict) -> None:
-    """One round over the controls: the FK ones from the top of the rig down (the torso carrying the hips
-    back after each level), then the IK limbs' ends, their planes and their tips."""
+def _sweep(armature, take: RigifyTake, order: list[str], carried: dict[str, set[str]], target: dict) -> None:
+    """One round over the controls: the FK ones in ``order`` (the torso carrying the hips back after them),
+    then the IK limbs' ends, then their bends, planes and tips; ``carried``: per FK control, what moves with it."""
     update = bpy.context.view_layer.update
     pose_bones = armature.pose.bones
     root_bone = take.joint_bones[0]
-    for level in levels:
-        for control in level:
-            _turn(armature, control, take.fk_controls[control], target[take.fk_controls[control]])
-        # the turns above may have moved the hips; the torso carries them back
-        _move_root(armature, root_bone, target[root_bone][:3, 3])
-        update()
+    # All FK controls in one evaluation (each evaluation of a Rigify rig takes longer than a frame change): a
+    # control set before those above it have moved is set off by what they will move it, ``moved``, so that
+    # it lands where wanted once they have.
+    moved = {}
+
+    def pose_now(name: str) -> np.ndarray:
+        return moved.get(name, np.eye(4)) @ np.array(pose_bones[name].matrix)
+
+    for control in order:
+        pose_bone, carrier_moves = pose_bones[control], moved.get(control, np.eye(4))
+        bone_pose, control_pose = pose_now(take.fk_controls[control]), pose_now(control)
+        turn = target[take.fk_controls[control]][:3, :3] @ _rotation(bone_pose).T
+        wanted = control_pose.copy()
+        wanted[:3, :3] = turn @ control_pose[:3, :3]
+        basis_before = np.array(pose_bone.matrix_basis)
+        _pose(pose_bone, np.linalg.inv(carrier_moves) @ wanted)
+        # what the control moves by, its locked channels kept, from its basis (its pose updates when evaluated)
+        change = control_pose @ np.linalg.inv(basis_before) @ np.array(pose_bone.matrix_basis)
+        change = change @ np.linalg.inv(control_pose)
+        for name in carried[control]:
+            moved[name] = change @ moved.get(name, np.eye(4))
+    # the turns may have moved the hips; the torso carries them back
+    _move_root(armature, target[root_bone][:3, 3] - pose_now(root_bone)[:3, 3])
+    update()
     if not take.ik_limbs:
         return
     for limb in take.ik_limbs:
@@ -497,17 +549,14 @@ def _sweep(armature, take: RigifyTake, levels, target: dict) -> None:
         end[:3, 3] += np.array(pose_bones[limb.bones[0]].head) - target[limb.bones[0]][:3, 3]
         _move_with(armature, limb.end_control, limb.bones[2], end)
     update()
-    for limb in take.ik_limbs:
-        _turn_plane(armature, limb, target)
-    update()
+    # one evaluation for the rest: turning a limb about the line from its root to its end keeps the distances
+    # its bend is measured by, and the tip turns with the end control alone
     for limb in take.ik_limbs:
         _bend_as_the_fill(armature, limb, target)
+        _turn_plane(armature, limb, target)
+        if limb.tip_control:
+            _turn(armature, limb.tip_control, limb.tip_bone, target[limb.tip_bone])
     update()
-    tips = [limb for limb in take.ik_limbs if limb.tip_control]
-    for limb in tips:
-        _turn(armature, limb.tip_control, limb.tip_bone, target[limb.tip_bone])
-    if tips:
-        update()
 
 
 def solve_controls(scene, take: RigifyTake, frames, targets: np.ndarray, progress=None) -> list[np.ndarray]:
@@ -516,7 +565,6 @@ def solve_controls(scene, take: RigifyTake, frames, targets: np.ndarray, progres
     and leaves the rig as it was; ``progress`` is told the share of the frames done."""
     armature, rig = take.armature, take.rig
     pose_bones = armature.pose.bones
-    levels = _levels(armature, list(take.fk_controls))
     checked = [bone for bone in take.joint_bones if bone]
     # the control to name for a bone that does not follow, and how far off it may be
     named = {bone: control for control, bone in take.fk_controls.items()}
@@ -530,6 +578,9 @@ def solve_controls(scene, take: RigifyTake, frames, targets: np.ndarray, progres
     not_following = {}  # control -> the most degrees a bone it moves was off
     current = scene.frame_current
     try:
+        fk_controls = list(take.fk_controls)
+        carried = _carried(armature, fk_controls, [*take.fk_controls.values(), take.joint_bones[0]])
+        order = _order(fk_controls, carried)
         for row, frame in enumerate(frames):
             scene.frame_set(int(frame))
             # each channel's value before the changes (its curve's there): new values take its side, for continuity
@@ -537,7 +588,7 @@ def solve_controls(scene, take: RigifyTake, frames, targets: np.ndarray, progres
             target = dict(zip(rig.names, targets[row], strict=True))
             previous = np.full(len(checked), np.inf)
             for _ in range(SWEEPS):
-                _sweep(armature, take, levels, target)
+                _sweep(armature, take, order, carried, target)
                 errors = np.array([_degrees_off(pose_bones[bone], target[bone]) for bone in checked])
                 if errors.max() < FOLLOW_TOLERANCE or np.abs(errors - previous).max() < FOLLOW_TOLERANCE / 5:
                     break  # there, or as near as the rig goes
