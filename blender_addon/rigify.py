@@ -530,8 +530,14 @@ def _sweep(armature, take: RigifyTake, order: list[str], carried: dict[str, set[
         turn = target[take.fk_controls[control]][:3, :3] @ _rotation(bone_pose).T
         wanted = control_pose.copy()
         wanted[:3, :3] = turn @ control_pose[:3, :3]
-        basis_before = np.array(pose_bone.matrix_basis)
+        basis_before, location, scale = (
+            np.array(pose_bone.matrix_basis),
+            tuple(pose_bone.location),
+            tuple(pose_bone.scale),
+        )
         _pose(pose_bone, np.linalg.inv(carrier_moves) @ wanted)
+        # a turn, nothing else: no rounding of the matrix may creep into the channels the fill does not key
+        pose_bone.location, pose_bone.scale = location, scale
         # what the control moves by, its locked channels kept, from its basis (its pose updates when evaluated)
         change = control_pose @ np.linalg.inv(basis_before) @ np.array(pose_bone.matrix_basis)
         change = change @ np.linalg.inv(control_pose)
