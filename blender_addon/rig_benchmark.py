@@ -536,6 +536,7 @@ def run_clip(clip: Clip, ks, fill_methods, model, limit_frames: int) -> tuple[li
             bpy.data.actions.remove(action)
         for method in fill_methods:
             action = _thinned_copy(ground_truth, armature, key_frames, "BEZIER")
+            start = time.perf_counter()
             try:
                 with _quiet():
                     fill.fill_gaps(armature, scene, method=model if method == "model" else "spline")
@@ -544,7 +545,9 @@ def run_clip(clip: Clip, ks, fill_methods, model, limit_frames: int) -> tuple[li
             except Exception as error:  # a crash on some rig is a finding of the benchmark, not its end
                 row.results[method] = {"refused": f"crashed: {type(error).__name__}: {error}"}
             else:
+                seconds = time.perf_counter() - start  # Fill Gaps as the animator waits for it, read and keys included
                 _result(evaluate_pose(armature, action, frames, rig), truth, rig, row.keyed, row, method)
+                row.results[method]["seconds"] = seconds
             bpy.data.actions.remove(action)
         armature.animation_data.action = ground_truth
         rows.append(row)

@@ -52,6 +52,8 @@ def test_one_row_with_finite_metrics_for_every_method(rows):
     for method, result in row.results.items():
         assert "refused" not in result, result
         assert all(math.isfinite(value) for value in result.values()), method
+    for method in rig_benchmark.FILL_METHODS["both"]:
+        assert row.results[method]["seconds"] > 0.0  # how long the animator waits for Fill Gaps
     assert all(math.isfinite(value) for value in row.ground_truth.values())
 
 
