@@ -101,6 +101,7 @@ IK_NOT_FOLLOWING = 10.0
 SWEEPS = 4
 # radians a control is turned by to see what it carries
 NUDGE = 0.1
+TRANSFORM_CHANNELS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale")
 
 
 class RigifyError(Exception):
@@ -345,10 +346,11 @@ def _carried(armature, controls: list[str], bones: list[str]) -> dict[str, set[s
     update = bpy.context.view_layer.update
     pose_bones = armature.pose.bones
     names = list(dict.fromkeys([*controls, *bones]))
+    update()  # the poses as the rig stands now, whatever was changed last
     before = {name: np.array(pose_bones[name].matrix) for name in names}
     carried = {}
     for control in controls:
-        basis = pose_bones[control].matrix_basis.copy()
+        channels = {name: tuple(getattr(pose_bones[control], name)) for name in TRANSFORM_CHANNELS}
         nudge = _about(
             before[control][:3, 3], np.array(Matrix.Rotation(NUDGE, 3, Vector((1.0, 1.0, 1.0)).normalized()))
         )
@@ -360,7 +362,8 @@ def _carried(armature, controls: list[str], bones: list[str]) -> dict[str, set[s
             for name in names
             if np.abs(after[name] - nudge @ before[name]).max() < np.abs(after[name] - before[name]).max()
         }
-        pose_bones[control].matrix_basis = basis
+        for name, value in channels.items():  # exactly as they were (a basis matrix would round them)
+            setattr(pose_bones[control], name, value)
     update()
     return carried
 

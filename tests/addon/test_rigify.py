@@ -206,6 +206,34 @@ def test_a_bone_map_onto_controls_is_refused_with_what_to_map(rigify_take, bpy_m
 @pytest.mark.blender
 @pytest.mark.real_data
 @pytest.mark.slow
+def test_what_each_fk_control_carries_is_read_off_the_rig_and_sets_their_order(rigify_take, bpy_module):
+    """The FK controls are set in one evaluation, each after those that carry it: what a control carries is
+    found by turning it a little and letting Blender evaluate the rig, which is left as it was."""
+    from blender_addon import rigify
+
+    rig = rigify_take[0]
+    controls = ["hand_fk.L", "forearm_fk.L", "upper_arm_fk.L", "spine_fk"]
+    bones = ["DEF-hand.L", "ORG-forearm.L", "ORG-upper_arm.L", "DEF-spine", "DEF-hand.R"]
+    poses = {bone.name: [tuple(row) for row in bone.matrix_basis] for bone in rig.pose.bones}
+    carried = rigify._carried(rig, controls, bones)
+    assert {bone.name: [tuple(row) for row in bone.matrix_basis] for bone in rig.pose.bones} == poses
+    assert carried["upper_arm_fk.L"] == {
+        "upper_arm_fk.L",
+        "forearm_fk.L",
+        "hand_fk.L",
+        "ORG-upper_arm.L",
+        "ORG-forearm.L",
+        "DEF-hand.L",
+    }
+    assert carried["forearm_fk.L"] == {"forearm_fk.L", "hand_fk.L", "ORG-forearm.L", "DEF-hand.L"}
+    assert carried["hand_fk.L"] == {"hand_fk.L", "DEF-hand.L"}
+    assert carried["spine_fk"] == {"spine_fk", "DEF-spine"}  # the pelvis hangs from the torso, carrying no arm
+    assert rigify._order(controls, carried) == ["upper_arm_fk.L", "spine_fk", "forearm_fk.L", "hand_fk.L"]
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+@pytest.mark.slow
 def test_fill_gaps_in_ik_keys_the_ik_controls_and_beats_blenders_curves(rigify_ik_take, bpy_module):
     """Rigify makes its limbs in IK: there the fill keys the hands' and feet's controls, each limb's plane
     (the left arm's pole) and the toes', and no FK control of a limb."""
