@@ -349,11 +349,10 @@ def _carried(armature, controls: list[str], bones: list[str]) -> dict[str, set[s
     update()  # the poses as the rig stands now, whatever was changed last
     before = {name: np.array(pose_bones[name].matrix) for name in names}
     carried = {}
+    turn = np.array(Matrix.Rotation(NUDGE, 3, Vector((1.0, 1.0, 1.0)).normalized()))
     for control in controls:
         channels = {name: tuple(getattr(pose_bones[control], name)) for name in TRANSFORM_CHANNELS}
-        nudge = _about(
-            before[control][:3, 3], np.array(Matrix.Rotation(NUDGE, 3, Vector((1.0, 1.0, 1.0)).normalized()))
-        )
+        nudge = _about(before[control][:3, 3], turn)
         pose_bones[control].matrix = Matrix((nudge @ before[control]).tolist())
         update()
         after = {name: np.array(pose_bones[name].matrix) for name in names}
@@ -401,13 +400,27 @@ def _pose(pose_bone, matrix: np.ndarray) -> None:
         pose_bone.rotation_euler[axis] = euler[axis]
 
 
+def _turned(control_pose: np.ndarray, bone_pose: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``control_pose`` (armature space) turned about its head by what ``bone_pose``'s rotation is off ``target``'s."""
+    wanted = control_pose.copy()
+    wanted[:3, :3] = target[:3, :3] @ _rotation(bone_pose).T @ control_pose[:3, :3]
+    return wanted
+
+
+def _pose_turn(pose_bone, matrix: np.ndarray) -> None:
+    """:func:`_pose` for a turn alone: the control's location and scale stay exactly as they were (the set
+    matrix's rounding would otherwise creep into them, frame after frame of a solve)."""
+    location, scale = tuple(pose_bone.location), tuple(pose_bone.scale)
+    _pose(pose_bone, matrix)
+    pose_bone.location, pose_bone.scale = location, scale
+
+
 def _turn(armature, control: str, bone: str, target: np.ndarray) -> None:
     """Turns ``control`` (in armature space, about its head) by what the bone it turns is off ``target``."""
     pose_bones = armature.pose.bones
-    turn = target[:3, :3] @ _rotation(pose_bones[bone].matrix).T
-    matrix = np.array(pose_bones[control].matrix)
-    matrix[:3, :3] = turn @ matrix[:3, :3]
-    _pose(pose_bones[control], matrix)
+    _pose_turn(
+        pose_bones[control], _turned(np.array(pose_bones[control].matrix), np.array(pose_bones[bone].matrix), target)
+    )
 
 
 def _move_with(armature, control: str, bone: str, target: np.ndarray) -> None:
@@ -529,18 +542,10 @@ def _sweep(armature, take: RigifyTake, order: list[str], carried: dict[str, set[
 
     for control in order:
         pose_bone, carrier_moves = pose_bones[control], moved.get(control, np.eye(4))
-        bone_pose, control_pose = pose_now(take.fk_controls[control]), pose_now(control)
-        turn = target[take.fk_controls[control]][:3, :3] @ _rotation(bone_pose).T
-        wanted = control_pose.copy()
-        wanted[:3, :3] = turn @ control_pose[:3, :3]
-        basis_before, location, scale = (
-            np.array(pose_bone.matrix_basis),
-            tuple(pose_bone.location),
-            tuple(pose_bone.scale),
-        )
-        _pose(pose_bone, np.linalg.inv(carrier_moves) @ wanted)
-        # a turn, nothing else: no rounding of the matrix may creep into the channels the fill does not key
-        pose_bone.location, pose_bone.scale = location, scale
+        bone, control_pose = take.fk_controls[control], pose_now(control)
+        wanted = _turned(control_pose, pose_now(bone), target[bone])
+        basis_before = np.array(pose_bone.matrix_basis)
+        _pose_turn(pose_bone, np.linalg.inv(carrier_moves) @ wanted)
         # what the control moves by, its locked channels kept, from its basis (its pose updates when evaluated)
         change = control_pose @ np.linalg.inv(basis_before) @ np.array(pose_bone.matrix_basis)
         change = change @ np.linalg.inv(control_pose)
