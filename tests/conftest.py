@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
-import tempfile
 from pathlib import Path
 
 import pytest
+
+from motionmae_core.app.blender import use_a_throwaway_blender_configuration
 
 REPO = Path(__file__).resolve().parents[1]
 UNPACK_SCRIPT = REPO.parent / "shared" / "data" / "unpack.sh"
@@ -65,8 +65,7 @@ def h36m_dir(data_cache) -> Path:
 @pytest.fixture(scope="session")
 def bpy_module():
     """Real Blender as a module, with a throwaway user configuration."""
-    if "BLENDER_USER_RESOURCES" not in os.environ:
-        os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="motionmae-blender-")
+    use_a_throwaway_blender_configuration()
     bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not installed")
     return bpy
 

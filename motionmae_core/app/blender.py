@@ -4,7 +4,9 @@ a .blend of a filled take, Blender's own Bezier keys as a baseline, and the add-
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 from importlib.metadata import entry_points
 
@@ -17,6 +19,16 @@ def blender_function(name: str):
     points = entry_points(group=GROUP, name=name)
     if not points:
         raise ImportError(f"no {GROUP} entry point {name!r}: install the project (pip install -e .)")
-    # a throwaway Blender configuration, set before bpy is first imported: a job must not touch the user's
-    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="motionmae-blender-"))
+    use_a_throwaway_blender_configuration()
     return next(iter(points)).load()
+
+
+def use_a_throwaway_blender_configuration() -> None:
+    """Points Blender, before bpy is first imported, at an empty user configuration of its own that is removed
+    when the process ends (unless BLENDER_USER_RESOURCES already names one): a job must not touch the user's,
+    and a pipeline running many must not leave a folder behind for each."""
+    if "BLENDER_USER_RESOURCES" in os.environ:
+        return
+    folder = tempfile.mkdtemp(prefix="motionmae-blender-")
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    os.environ["BLENDER_USER_RESOURCES"] = folder

@@ -11,16 +11,16 @@ the name sets of ``tests/motion/test_bone_names.py``. The expected bones are tho
 
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 from pathlib import Path
+
+from motionmae_core.app.blender import use_a_throwaway_blender_configuration
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 def _rows_in_blender(rigs_dev: Path) -> list[tuple[str, str, str]]:
-    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="motionmae-blender-"))
+    use_a_throwaway_blender_configuration()
     import bpy
 
     from blender_addon import bone_map
