@@ -1,7 +1,8 @@
 """Training windows made to look like motion the data set lacks.
 
 Bandai-Namco-2 is one actor at one frame rate, always travelling, and an animator's take is rarely like
-it: in-place cycles, slower moves, the other hand waving. Each function here takes a batch of windows
+it: in-place cycles, slower moves, the other hand waving, limbs twisted as another rig's conventions or its IK
+solver twist them. Each function here takes a batch of windows
 (root positions (B, T, 3), local quaternions (B, T, J, 4)) and gives back new ones on the same skeleton;
 :func:`augment_batch` applies each to a random share of a batch. The model puts every window in the
 canonical frame of its first guess before it sees it, so nothing here needs to keep that frame.
@@ -27,9 +28,11 @@ class Augmentation:
     slow_down: float = 0.25
     slowest: float = 0.5  # the motion played at 0.5x-1x its speed
     in_place: float = 0.15
+    retwist: float = 0.5
+    largest_twist_degrees: float = 20.0
 
 
-NO_AUGMENTATION = Augmentation(mirror=0.0, slow_down=0.0, in_place=0.0)
+NO_AUGMENTATION = Augmentation(mirror=0.0, slow_down=0.0, in_place=0.0, retwist=0.0)
 
 
 def mirror_symmetry(skeleton: Skeleton, natural_pose: np.ndarray | None) -> MirrorSymmetry | None:
@@ -75,14 +78,39 @@ def in_place(root_positions: torch.Tensor, vertical_axis: int = 1) -> torch.Tens
     return root_positions - travel
 
 
+def twist_axes(skeleton: Skeleton) -> np.ndarray:
+    """(J, 3): for each joint with one child, the unit axis from it to that child in its own frame (the axis it
+    can turn about without moving any joint); zero for the others (the root, branching joints, end joints)."""
+    axes = np.zeros((skeleton.num_joints, 3))
+    for joint in range(skeleton.num_joints):
+        children = np.flatnonzero(np.asarray(skeleton.parents) == joint)
+        if len(children) == 1 and np.linalg.norm(skeleton.offsets[children[0]]) > 1e-9:
+            axes[joint] = skeleton.offsets[children[0]] / np.linalg.norm(skeleton.offsets[children[0]])
+    return axes
+
+
+def retwisted(local_quaternions: torch.Tensor, parents, axes: torch.Tensor, angles: torch.Tensor) -> torch.Tensor:
+    """Local quaternions (B, T, J, 4) with each joint turned about its ``axes`` (J, 3) by ``angles`` (B, J)
+    radians and its child turned back, so that every joint lands where it did: the same motion as a rig with
+    other twist conventions (another rig's rest rolls, the twist an IK solver gives a limb) would hold it."""
+    twists = rotations_torch.axis_angle_to_quaternion(angles[..., None] * axes)  # (B, J, 4)
+    parent_index = torch.as_tensor([max(parent, 0) for parent in parents], device=twists.device)
+    parent_twists = twists[:, parent_index]
+    parent_twists[:, [joint for joint, parent in enumerate(parents) if parent < 0]] = twists.new_tensor([1.0, 0, 0, 0])
+    turned = rotations_torch.quaternion_multiply(local_quaternions, twists[:, None])
+    return rotations_torch.quaternion_multiply(rotations_torch.quaternion_invert(parent_twists)[:, None], turned)
+
+
 def augment_batch(
     root_positions: torch.Tensor,
     local_quaternions: torch.Tensor,
     settings: Augmentation,
     symmetry: MirrorSymmetry | None,
     generator: torch.Generator,
+    skeleton: Skeleton | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Each change of ``settings`` applied to its share of the batch, drawn with ``generator``."""
+    """Each change of ``settings`` applied to its share of the batch, drawn with ``generator`` (the twists
+    only where the ``skeleton`` is given)."""
     count, device = root_positions.shape[0], root_positions.device
 
     def chosen(share: float) -> torch.Tensor:
@@ -100,4 +128,11 @@ def augment_batch(
         local_quaternions = torch.where(slowed[:, None, None, None], slow_quaternions, local_quaternions)
     if settings.in_place > 0:
         root_positions = torch.where(placed[:, None, None], in_place(root_positions), root_positions)
+    if settings.retwist > 0 and skeleton is not None:
+        twisted = chosen(settings.retwist)
+        largest = np.radians(settings.largest_twist_degrees)
+        angles = (2.0 * torch.rand(count, skeleton.num_joints, generator=generator) - 1.0) * largest
+        angles = torch.where(twisted[:, None], angles.to(device), 0.0).to(local_quaternions)
+        axes = torch.as_tensor(twist_axes(skeleton), dtype=local_quaternions.dtype, device=device)
+        local_quaternions = retwisted(local_quaternions, skeleton.parents, axes, angles)
     return root_positions, local_quaternions

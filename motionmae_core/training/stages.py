@@ -231,7 +231,7 @@ def _train_model(
             mask.to(processes.device) for mask in draw_mask(settings.batch_size, frames, joints, generator=generator)
         )
         root, quaternions = train.root_positions[index], train.local_quaternions[index]
-        root, quaternions = augmentation.augment_batch(root, quaternions, augment, symmetry, generator)
+        root, quaternions = augmentation.augment_batch(root, quaternions, augment, symmetry, generator, data.skeleton)
         return root, quaternions, known, scored
 
     def validate():

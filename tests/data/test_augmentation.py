@@ -71,3 +71,29 @@ def test_augment_batch_leaves_a_batch_alone_without_augmentation():
     same_root, same = augmentation.augment_batch(root, quaternions, augmentation.NO_AUGMENTATION, None, generator)
     torch.testing.assert_close(same_root, root)
     torch.testing.assert_close(same, quaternions)
+
+
+@pytest.mark.real_data
+def test_retwisted_limbs_hold_the_same_motion_in_other_twists(bandai_clip):
+    """Every joint with one child turned about the line to that child, the child turned back: each joint of
+    the walk lands where it did (another rig's twist conventions hold the same motion), the rotations differ
+    by up to the largest twist, and the root, the branching chest and the end joints keep theirs."""
+    skeleton, root, quaternions = bandai_clip
+    axes = augmentation.twist_axes(skeleton)
+    names = skeleton.names
+    turnable = {name for name, axis in zip(names, axes, strict=True) if np.any(axis)}
+    assert {"UpperArm_L", "LowerArm_L", "UpperLeg_R", "LowerLeg_R", "Spine"} <= turnable
+    assert not turnable & {"Hips", "Chest", "Hand_L", "Toes_R", "Head"}
+    settings = augmentation.Augmentation(mirror=0.0, slow_down=0.0, in_place=0.0, retwist=1.0)
+    generator = torch.Generator().manual_seed(0)
+    batch = torch.as_tensor(root)[None].repeat(3, 1, 1), torch.as_tensor(quaternions)[None].repeat(3, 1, 1, 1)
+    twisted_root, twisted = augmentation.augment_batch(*batch, settings, None, generator, skeleton)
+    torch.testing.assert_close(twisted_root, batch[0])
+    _, positions = forward_kinematics_quaternion(quaternions, root, skeleton)
+    for window in twisted.numpy():
+        _, moved = forward_kinematics_quaternion(window, root, skeleton)
+        np.testing.assert_allclose(moved, positions, atol=1e-6)  # centimetres
+    turned = 2 * np.degrees(np.arccos(np.clip(np.abs((twisted.numpy() * quaternions).sum(-1)), 0.0, 1.0)))
+    assert 5.0 < turned.max() <= 2 * settings.largest_twist_degrees + 1e-6  # its own twist and its parent's
+    assert turned[..., names.index("Hips")].max() < 1e-6
+    assert turned[..., [names.index("Hand_L"), names.index("Chest")]].max() > 1.0  # turned back from the parent's
