@@ -7,7 +7,9 @@ Every clip with motion in ``rigs-dev/`` (Mixamo FBX and BVH, CMU, CC3/iClone,
 HumanIK, MocapBank BVH, two Quaternius glTF clips) and three Bandai-Namco-2
 test clips in rig variants (as imported; the armature turned and scaled like
 an FBX import; resampled to 60 fps; in place; renamed to Mixamo's bone
-names) is imported with Blender's own importers and keyed on every frame of
+names; the limbs twisted as another rig's conventions or an IK solver hold
+the same motion; carried onto a generated Rigify rig, its limbs in FK and in
+IK) is imported with Blender's own importers and keyed on every frame of
 its first ``--limit-frames`` frames: that is the ground truth. The
 animator's keys are the keys on every k-th frame (and the last), on every
 F-curve, with Bezier, auto-clamped handles. Blender's own curves through them
@@ -64,7 +66,10 @@ RIGS_DEV = "rigs-dev"
 BANDAI_2 = Path("bandai-namco") / "Bandai-Namco-Research-Motiondataset-2" / "data"
 # test-split files (int(NNN) % 5 == 0): a walk, a wave and a run
 BANDAI_CLIPS = ("dataset-2_walk_normal_005", "dataset-2_wave-both-hands_normal_005", "dataset-2_run_normal_005")
-BANDAI_VARIANTS = ("imported", "fbx_like", "fps60", "in_place", "mixamo_names", "rigify", "rigify_ik")
+BANDAI_VARIANTS = ("imported", "fbx_like", "fps60", "in_place", "mixamo_names", "twisted", "rigify", "rigify_ik")
+# the "twisted" variant: these bones turned about their own axes by TWIST_DEGREES, their children turned back
+TWISTED_BONES = ("UpperArm_L", "UpperArm_R", "UpperLeg_L", "UpperLeg_R")
+TWIST_DEGREES = 15.0
 # the bones holding each limb's IK-FK switch on the rig Rigify generates from its human metarig
 RIGIFY_LIMB_SWITCHES = ("upper_arm_parent.L", "upper_arm_parent.R", "thigh_parent.L", "thigh_parent.R")
 # a glTF file holds many clips: the ones benchmarked
@@ -322,6 +327,34 @@ def _in_place(armature, fcurves, hips: str, first: int, last: int) -> None:
             _set_keys(fcurve, frames.astype(np.float64), locations[:, component])
 
 
+def _twisted(armature, fcurves, first: int, last: int) -> None:
+    """The same motion held in other twist conventions: each of TWISTED_BONES turned about its own axis (Y, to
+    its child's head) by TWIST_DEGREES on every frame and its child turned back, rotation and location, so that
+    every bone's head and its child's orientation stay where they were (a Rigify leg in IK holds Bandai-Namco's
+    walk with its thighs twisted by 12 degrees)."""
+    from mathutils import Quaternion, Vector
+
+    frames = np.arange(first, last + 1)
+    twist = Quaternion((0.0, 1.0, 0.0), np.radians(TWIST_DEGREES))
+    for name in TWISTED_BONES:
+        bone = armature.data.bones[name]
+        (child,) = bone.children
+        in_parent = (bone.matrix_local.inverted() @ child.matrix_local).to_quaternion()
+        back = in_parent.inverted() @ twist.inverted() @ in_parent  # the twist undone, in the child's rest frame
+        for pose_bone, change in ((armature.pose.bones[name], None), (armature.pose.bones[child.name], back)):
+            rotation = keys.bone_channels(fcurves, pose_bone, "rotation_quaternion")
+            values = rotation.values(frames)
+            turned = [tuple(change @ Quaternion(q)) if change else tuple(Quaternion(q) @ twist) for q in values]
+            for component, fcurve in enumerate(rotation.fcurves):
+                _set_keys(fcurve, frames.astype(np.float64), np.array(turned)[:, component])
+            location = keys.bone_channels(fcurves, pose_bone, "location")
+            if change is not None and any(fcurve is not None for fcurve in location.fcurves):
+                moved = np.array([tuple(change @ Vector(v)) for v in location.values(frames)])
+                for component, fcurve in enumerate(location.fcurves):
+                    if fcurve is not None:
+                        _set_keys(fcurve, frames.astype(np.float64), moved[:, component])
+
+
 def _mixamo_names(armature) -> None:
     """Mixamo's bone names; Blender renames the F-curves' paths with the bones."""
     for bone in armature.data.bones:
@@ -384,6 +417,8 @@ def make_variant(clip: Clip, armature, fcurves, first: int, last: int):
         _in_place(armature, fcurves, "Hips", first, last)
     elif clip.variant == "mixamo_names":
         _mixamo_names(armature)
+    elif clip.variant == "twisted":
+        _twisted(armature, fcurves, first, last)
     elif clip.variant in ("rigify", "rigify_ik"):
         return _rigify(armature, clip, first, last)
     return armature

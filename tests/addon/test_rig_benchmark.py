@@ -118,3 +118,37 @@ def test_new_turns_are_those_in_a_gap_where_the_truth_turns_no_such_way(bpy_modu
         assert int(rig_benchmark.one_frame_turns(pose).sum()) == turns
         count, excess = rig_benchmark.new_turns(pose, truth, keyed)
         assert (count, excess) == pytest.approx(new, abs=1e-6)
+
+
+@pytest.mark.blender
+@pytest.mark.real_data
+def test_the_twisted_variant_holds_the_same_motion_in_other_twists(bpy_module, bandai_dir):
+    """The Bandai-Namco walk with its upper arms and thighs twisted about their own axes and their children
+    turned back: every bone's head where it was on every frame, only the twisted bones turned, by the twist."""
+    import blender_addon
+    from blender_addon import fill, keys, rig_benchmark
+
+    path = bandai_dir / "dataset-2_walk_normal_005.bvh"
+    blender_addon.register()
+    try:
+        model = fill.resolve_method("")
+        poses, turned = {}, None
+        for variant in ("imported", "twisted"):
+            clip = rig_benchmark.Clip("walk_normal_005", path, variant)
+            armature = rig_benchmark.import_clip(clip)
+            fcurves = keys.action_fcurves(armature)
+            first, last = 1, 40
+            rig_benchmark.key_every_frame(fcurves, first, last)
+            armature = rig_benchmark.make_variant(clip, armature, keys.action_fcurves(armature), first, last)
+            rig = rig_benchmark.scored_rig(armature, None if isinstance(model, str) else model)
+            frames = np.arange(first, last + 1)
+            poses[variant] = rig_benchmark.evaluate_pose(armature, armature.animation_data.action, frames, rig)
+            turned = [rig.bones.index(name) for name in rig_benchmark.TWISTED_BONES]
+    finally:
+        blender_addon.unregister()
+    imported, twisted = poses["imported"], poses["twisted"]
+    np.testing.assert_allclose(twisted.positions, imported.positions, atol=1e-3)  # scene units of the BVH: cm
+    relative = np.einsum("tbji,tbjk->tbik", imported.rotations, twisted.rotations)
+    degrees = np.degrees(np.arccos(np.clip((np.trace(relative, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)))
+    np.testing.assert_allclose(degrees[:, turned], rig_benchmark.TWIST_DEGREES, atol=0.01)
+    assert np.delete(degrees, turned, axis=1).max() < 0.01
