@@ -667,7 +667,11 @@ def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) ->
 # went above Bezier's, at most 1.002x, each in a last gap of one to five frames). On Bandai-Namco-1's test
 # split, which that benchmark does not hold, alike (BN1-KEYS, scripts/bench_by_content.py's first-guess rows
 # weighted by their windows): the guess 0.47 L2P against Bezier's 0.54 at keys every 5 frames, 1.54 against
-# 1.53 at every 10.
+# 1.53 at every 10. Leaning the curves towards the guess in longer gaps as far as the held-out keys show the
+# guess closer (session 25, their least-squares share two standard errors below the estimate, root and pose) made
+# eight rows worse and mended none: the held-out keys lie in gaps twice the take's, where the guess and the curves
+# rank otherwise (a Bandai-Namco wave at 60 fps keyed every 20 frames, the guess ahead at its held-out keys,
+# 1.00x -> 1.04x Bezier's; on Rigify 1.03x and 1.05x at every 10; a Mixamo belly dance 1.025x at every 20).
 LONGEST_GUESSED_GAP = 5
 
 
