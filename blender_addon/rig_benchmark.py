@@ -335,6 +335,7 @@ def _twisted(armature, fcurves, first: int, last: int) -> None:
     from mathutils import Quaternion, Vector
 
     frames = np.arange(first, last + 1)
+    key_frames = frames.astype(np.float64)
     twist = Quaternion((0.0, 1.0, 0.0), np.radians(TWIST_DEGREES))
     for name in TWISTED_BONES:
         bone = armature.data.bones[name]
@@ -344,15 +345,15 @@ def _twisted(armature, fcurves, first: int, last: int) -> None:
         for pose_bone, change in ((armature.pose.bones[name], None), (armature.pose.bones[child.name], back)):
             rotation = keys.bone_channels(fcurves, pose_bone, "rotation_quaternion")
             values = rotation.values(frames)
-            turned = [tuple(change @ Quaternion(q)) if change else tuple(Quaternion(q) @ twist) for q in values]
+            turned = np.array([change @ Quaternion(q) if change else Quaternion(q) @ twist for q in values])
             for component, fcurve in enumerate(rotation.fcurves):
-                _set_keys(fcurve, frames.astype(np.float64), np.array(turned)[:, component])
+                _set_keys(fcurve, key_frames, turned[:, component])
             location = keys.bone_channels(fcurves, pose_bone, "location")
             if change is not None and any(fcurve is not None for fcurve in location.fcurves):
-                moved = np.array([tuple(change @ Vector(v)) for v in location.values(frames)])
+                moved = np.array([change @ Vector(v) for v in location.values(frames)])
                 for component, fcurve in enumerate(location.fcurves):
                     if fcurve is not None:
-                        _set_keys(fcurve, frames.astype(np.float64), moved[:, component])
+                        _set_keys(fcurve, key_frames, moved[:, component])
 
 
 def _mixamo_names(armature) -> None:

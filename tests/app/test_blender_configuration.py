@@ -20,7 +20,7 @@ def run_job(env: dict) -> list[str]:
     return result.stdout.split()
 
 
-def test_a_jobs_throwaway_blender_configuration_is_removed_when_it_ends(tmp_path):
+def test_a_jobs_throwaway_blender_configuration_is_removed_when_it_ends():
     env = {name: value for name, value in os.environ.items() if name != "BLENDER_USER_RESOURCES"}
     folder, existed = run_job(env)
     assert existed == "True"
