@@ -672,6 +672,9 @@ def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) ->
 # eight rows worse and mended none: the held-out keys lie in gaps twice the take's, where the guess and the curves
 # rank otherwise (a Bandai-Namco wave at 60 fps keyed every 20 frames, the guess ahead at its held-out keys,
 # 1.00x -> 1.04x Bezier's; on Rigify 1.03x and 1.05x at every 10; a Mixamo belly dance 1.025x at every 20).
+# Without evidence (session 26, keys every 10 and 20 frames): half the guess in those gaps took the third-party
+# median at k = 10 from 0.96x to 0.87x but the Bandai-Namco wave and its variants to 1.01x-1.03x; the guess kept
+# within a quarter of the turn between the gap's keys from the curves, 0.85x, the wave 1.03x-1.06x.
 LONGEST_GUESSED_GAP = 5
 
 
