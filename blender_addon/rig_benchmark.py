@@ -345,7 +345,7 @@ def _twisted(armature, fcurves, first: int, last: int) -> None:
         for pose_bone, change in ((armature.pose.bones[name], None), (armature.pose.bones[child.name], back)):
             rotation = keys.bone_channels(fcurves, pose_bone, "rotation_quaternion")
             values = rotation.values(frames)
-            turned = np.array([change @ Quaternion(q) if change else Quaternion(q) @ twist for q in values])
+            turned = np.array([Quaternion(q) @ twist if change is None else change @ Quaternion(q) for q in values])
             for component, fcurve in enumerate(rotation.fcurves):
                 _set_keys(fcurve, key_frames, turned[:, component])
             location = keys.bone_channels(fcurves, pose_bone, "location")
