@@ -249,6 +249,8 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
         if curves is not None and evidence.frames >= FRAMES_TO_TELL:
             root_weight *= _clear_gain_weight(evidence.root_miss_left)
             pose_weight *= _clear_gain_weight(evidence.pose_miss_left)
+            if evidence.root_guess_error < SMALLEST_ROOT_MISS * _body_size(motion.skeleton):
+                root_weight = 0.0
     elif correctable.any() and curves is not None and not prior_frames:
         # another body, and no key to hold out: nothing shows that the model beats the curves (as with fewer
         # than FRAMES_TO_TELL held-out keys; the rig benchmark's 22-frame zombie run keyed every 20: 1.002x)
@@ -507,6 +509,12 @@ NOTHING_TO_ADD = 0.02
 # 10 frames from its first guess to the curves, 0.46x -> 0.80x Bezier's, and an in-place run's helpful root step
 # on 2-3 held-out keys away, 0.73x -> 1.00x at k = 20.)
 SMALLEST_CLEAR_GAIN = 0.1
+# Against the take's curves, a root whose held-out keys the first guess misses by less than this share of the
+# body's size (a take standing in place: 0.3 % on a Bandai-Namco wave keyed every 20 frames) keeps its curves:
+# whatever the model gains there is too small for a few held-out keys to tell from chance (that wave on a rig
+# with twisted limb bones, its root corrected for a 16 % gain at five held-out keys: 1.0008x Bezier's error;
+# the rows whose root the model helps miss by 1 % or more, the nearest a Mixamo take keyed every 5 frames).
+SMALLEST_ROOT_MISS = 0.005
 
 
 # Where the keys lie twice as close, the first guess misses the motion by a fraction of what it misses with

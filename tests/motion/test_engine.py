@@ -675,3 +675,26 @@ def test_against_the_curves_a_correction_that_gains_little_on_the_held_out_keys_
     assert root_lift(0.85) == pytest.approx(0.5)
     assert root_lift(0.5) == pytest.approx(1.0)
     assert root_lift(0.95, curves=None) == pytest.approx(1.0)
+
+
+def test_against_the_curves_a_root_that_its_keys_all_but_place_keeps_them(monkeypatch):
+    """Where the first guess misses the held-out root keys by less than SMALLEST_ROOT_MISS of the body's size
+    (a take standing in place), the root keeps its curves however much the model gains on those keys; a miss
+    a little larger lets the same correction through."""
+    motion = make_motion(num_frames=170)
+    known = every_kth_frame(170, 4, 10)
+    curves = engine.BezierCurves(motion, known)
+    body = engine._body_size(motion.skeleton)
+    unknown = ~known[:, 0]
+
+    def root_moved(miss_share: float) -> float:
+        """How far the fill moves the hidden roots off the curves (the largest distance), for a model whose
+        step, and the first guess's miss at the held-out keys, are ``miss_share`` of the body's size."""
+        miss = miss_share * body
+        evidence = engine.HeldOutEvidence(1.0, 1.0, miss, 1.0, 0.5, 1.0, bounds_the_gaps=True, frames=8)
+        monkeypatch.setattr(engine, "_held_out_evidence", lambda *args, **kwargs: evidence)
+        filled = engine.fill_motion(motion, known, ShiftingModel(motion.skeleton, step=(0.0, miss, 0.0)), curves)
+        return float(np.abs(filled.root_positions - curves.motion.root_positions)[unknown].max())
+
+    assert root_moved(0.8 * engine.SMALLEST_ROOT_MISS) == 0.0
+    assert root_moved(1.2 * engine.SMALLEST_ROOT_MISS) > 0.5 * 1.2 * engine.SMALLEST_ROOT_MISS * body
