@@ -513,7 +513,7 @@ SMALLEST_CLEAR_GAIN = 0.1
 # body's size (a take standing in place: 0.3 % on a Bandai-Namco wave keyed every 20 frames) keeps its curves:
 # whatever the model gains there is too small for a few held-out keys to tell from chance (that wave on a rig
 # with twisted limb bones, its root corrected for a 16 % gain at five held-out keys: 1.0008x Bezier's error;
-# the rows whose root the model helps miss by 1 % or more, the nearest a Mixamo take keyed every 5 frames).
+# the other rows whose root correction is kept miss by 1 % or more, the nearest a Mixamo take keyed every 5 frames).
 SMALLEST_ROOT_MISS = 0.005
 
 
