@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import subprocess
 from pathlib import Path
 
 
+@functools.cache
 def git_commit() -> str:
     """The checkout's commit (with '+changes' when the tree differs from it outside docs/results/,
-    where the tables being written go), or 'unknown'."""
+    where the tables being written go), or 'unknown'; as it was when this process first asked, which
+    is when it imported this module."""
     repo = Path(__file__).resolve().parents[2]
     try:
         commit = subprocess.run(
@@ -42,3 +45,8 @@ def hardware() -> str:
 
 def provenance_line() -> str:
     return f"commit {git_commit()}; hardware: {hardware()}"
+
+
+# A table is written at the end of a run that may take an hour: it names the code the run imported, not a
+# commit made while it ran.
+git_commit()
