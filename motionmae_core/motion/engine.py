@@ -148,6 +148,8 @@ def windows_to_fill(motion: Motion, known: np.ndarray, method: str | MotionModel
     """How many windows ``fill_motion`` runs the model on (none for a baseline): what its progress counts to."""
     if isinstance(method, str):
         return 0
+    if method.skeleton.names != motion.skeleton.names:
+        return 0  # fill_motion refuses it
     window, scale = method.window_length, frame_scale(method, motion.frame_time)
     known = np.asarray(known, dtype=bool)
 
@@ -155,12 +157,8 @@ def windows_to_fill(motion: Motion, known: np.ndarray, method: str | MotionModel
         model_known = known_frames if scale == 1.0 else _keys_at_model_rate(known_frames, scale) >= 0
         return len(_window_starts(model_known, window))
 
-    count = windows(known)
-    for frames in evidence_spans(len(known), _window_span(window, scale)):
-        held_out, _ = _held_out_frames(known[frames], window, scale)
-        if held_out.any():
-            count += windows(known[frames] & ~held_out[:, None])
-    return count
+    held_out_sets = _held_out_sets(known, window, scale, another_body=not _prior_frames(method, motion))
+    return windows(known) + sum(windows(known[frames] & ~held_out[:, None]) for frames, held_out, _ in held_out_sets)
 
 
 def _window_span(window: int, scale: float) -> int:
@@ -559,12 +557,14 @@ def _proportion_weight(change_ratio: float | None) -> float:
     return float(np.clip((UNCHANGED_BY_KEYS - change_ratio) / (UNCHANGED_BY_KEYS - PROPORTIONATE_CHANGE), 0.0, 1.0))
 
 
-def held_out_keys(known: np.ndarray, longest_gap: float) -> np.ndarray:
+def held_out_keys(known: np.ndarray, longest_gap: float, first: int = 1) -> np.ndarray:
     """(T,) every other keyed frame between the first and the last (a keyed frame: every joint
-    known), where leaving it out leaves a gap of at most ``longest_gap`` frames."""
+    known), from the ``first``-th (1: the first inner one; 2: the ones between those), where leaving it
+    out leaves a gap of at most ``longest_gap`` frames."""
     keyed = np.flatnonzero(known.all(axis=1))
     held_out = np.zeros(len(known), dtype=bool)
-    for previous, frame, following in zip(keyed[0:-2:2], keyed[1:-1:2], keyed[2::2], strict=True):
+    triples = zip(keyed[first - 1 : -2 : 2], keyed[first:-1:2], keyed[first + 1 :: 2], strict=True)
+    for previous, frame, following in triples:
         held_out[frame] = following - previous - 1 <= longest_gap
     return held_out
 
@@ -648,10 +648,8 @@ def _prior_frames(model: MotionModel, motion: Motion) -> float:
 def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) -> list[_HeldOutRefill]:
     """The parts of the take (:func:`evidence_spans`) with keys that can be left out, planned for refilling."""
     refills = []
-    for frames in evidence_spans(len(known), _window_span(model.window_length, scale)):
-        held_out, distance = _held_out_frames(known[frames], model.window_length, scale)
-        if not held_out.any():
-            continue
+    another_body = not _prior_frames(model, motion)
+    for frames, held_out, distance in _held_out_sets(known, model.window_length, scale, another_body):
         thinned = known[frames] & ~held_out[:, None]
         take = _first_guess(motion.root_positions[frames], motion.local_quaternions[frames], thinned, scale)
         try:
@@ -755,10 +753,22 @@ def evidence_spans(num_frames: int, span: int) -> list[slice]:
     return [slice(int(start), int(start) + span) for start in starts]
 
 
-def _held_out_frames(known: np.ndarray, window: int, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """(T,) the keys held out (:func:`held_out_keys`) where leaving them out opens a real gap, not next
-    to a kept key, and (T,) each frame's distance from the nearest kept key."""
-    held_out = held_out_keys(known, (window - 2) * scale)
+def _held_out_sets(known: np.ndarray, window: int, scale: float, another_body: bool):
+    """(frames, held out (n,), each frame's distance from the nearest kept key (n,)) per part of the take
+    (:func:`evidence_spans`) with keys to hold out. Every other key is held out; on another body, where
+    fewer than FRAMES_TO_TELL of them would leave the take its curves, also, in a second refill, the keys
+    between them (a 70-frame run keyed every 10 frames: 6 instead of 3), so that a short take is told."""
+    spans = evidence_spans(len(known), _window_span(window, scale))
+    sets = [(frames, *_held_out_frames(known[frames], window, scale)) for frames in spans]
+    if another_body and sum(held_out.sum() for _, held_out, _ in sets) < FRAMES_TO_TELL:
+        sets += [(frames, *_held_out_frames(known[frames], window, scale, first=2)) for frames in spans]
+    return [(frames, held_out, distance) for frames, held_out, distance in sets if held_out.any()]
+
+
+def _held_out_frames(known: np.ndarray, window: int, scale: float, first: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(T,) the keys held out (:func:`held_out_keys` from the ``first``-th) where leaving them out opens a
+    real gap, not next to a kept key, and (T,) each frame's distance from the nearest kept key."""
+    held_out = held_out_keys(known, (window - 2) * scale, first)
     gaps = _gap_lengths(~known | held_out[:, None])
     distance = _frames_to_nearest_key((known & ~held_out[:, None]).all(axis=1, keepdims=True))[:, 0]
     held_out &= (gaps >= SHORTEST_HELD_OUT_GAP * scale) & (distance >= NEAREST_KEPT_KEY * scale)

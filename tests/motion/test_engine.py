@@ -546,11 +546,11 @@ def test_only_a_take_of_the_models_own_body_gets_the_prior(monkeypatch):
 
 
 def test_on_another_body_a_few_held_out_keys_leave_the_takes_curves():
-    """Three keys held out of a short take tell too little (FRAMES_TO_TELL) to trust the model on a body
-    that is not its own: the fill is the curves the animator has; on the model's own body
+    """Three keys held out of a short take, all its inner ones, tell too little (FRAMES_TO_TELL) to trust the
+    model on a body that is not its own: the fill is the curves the animator has; on the model's own body
     the same evidence, drawn by the prior, keeps some of the model's correction."""
-    motion = make_motion(num_frames=61)
-    known = every_kth_frame(61, 4, 10)  # keys 0, 10, ..., 60: 10, 30 and 50 held out
+    motion = make_motion(num_frames=41)
+    known = every_kth_frame(41, 4, 10)  # keys 0, 10, 20, 30, 40: 10 and 30 held out, and 20 in a second refill
     model = ShiftingModel(motion.skeleton, step=(0.0, 0.05, 0.0))
     curves = engine.BezierCurves(motion, known)
     skeleton = motion.skeleton
@@ -562,6 +562,30 @@ def test_on_another_body_a_few_held_out_keys_leave_the_takes_curves():
     np.testing.assert_allclose(on_the_rig.root_positions[unknown], curves.motion.root_positions[unknown])
     own = engine.fill_motion(motion, known, model, curves)
     assert not np.allclose(own.root_positions[unknown], curves.motion.root_positions[unknown])
+
+
+def test_on_another_body_a_short_take_is_told_by_both_halves_of_its_keys():
+    """Where every other key would leave fewer than FRAMES_TO_TELL held out on another body, the keys between
+    them are held out too, in a second refill (counted in the progress); on the model's own body, where the
+    prior speaks for it, every other key alone."""
+    motion = make_motion(num_frames=61)
+    known = every_kth_frame(61, 4, 10)  # keys 0, 10, ..., 60: 10, 30 and 50 held out, then 20 and 40
+    skeleton = motion.skeleton
+    rig_take = Motion(
+        Skeleton(skeleton.names, skeleton.parents, 1.5 * skeleton.offsets),
+        motion.root_positions,
+        motion.local_quaternions,
+        motion.frame_time,
+    )
+    model = EchoModel(skeleton)
+    assert engine.held_out_evidence(model, motion, known, 1.0).frames == 3
+    assert engine.held_out_evidence(model, rig_take, known, 1.0).frames == 5 == engine.FRAMES_TO_TELL
+    told = []
+    engine.fill_motion(rig_take, known, model, progress=told.append)
+    assert engine.windows_to_fill(rig_take, known, model) == sum(told) == 3  # the take and its two refills
+    told.clear()
+    engine.fill_motion(motion, known, model, progress=told.append)
+    assert engine.windows_to_fill(motion, known, model) == sum(told) == 2
 
 
 def test_on_another_body_a_take_with_no_key_to_hold_out_keeps_its_curves():
