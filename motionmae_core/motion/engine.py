@@ -264,7 +264,10 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
         )
     filled_roots = base_roots + root_weight * (corrected_roots - base_roots)
     filled_quaternions = rotations.quaternion_slerp(base_quaternions, corrected_quaternions, pose_weight)
-    return filled_roots, snaps.without_new_snaps(filled_quaternions, base_quaternions, known, motion.skeleton)
+    curve_quaternions = None if curves is None else curves.motion.local_quaternions
+    return filled_roots, snaps.without_new_snaps(
+        filled_quaternions, base_quaternions, known, motion.skeleton, curve_quaternions
+    )
 
 
 def model_correction(

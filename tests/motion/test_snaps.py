@@ -105,3 +105,17 @@ def test_a_turn_from_one_key_to_the_next_is_the_keys_own():
     known = keyed_every(21, 10)
     known[14:16] = True  # the 40-degree turn lies between two keys, with no frame to fill between them
     np.testing.assert_array_equal(snaps.without_new_snaps(keyed.copy(), shin_at(np.zeros(21)), known, CHAIN), keyed)
+
+
+def test_a_turn_the_takes_curves_have_is_the_animators_and_kept():
+    """The take's own curves turn the shin 40 degrees in a frame (a kick's swing, as the animator's keys give
+    it); a fill that all but keeps them, turning 40.1 degrees there, is taken back only as far as the curves'
+    turn where the curves are given, and to the even turn's bound where they are not (the base a first guess of
+    the engine's own)."""
+    curves = shin_at(np.where(np.arange(21) >= 15, 40.0, 0.0))
+    filled = shin_at(np.where(np.arange(21) >= 15, 40.0, 0.0) + 0.1 * (np.arange(21) == 15))
+    known = keyed_every(21, 10)
+    assert world_turns(filled)[14, 2] == pytest.approx(40.1)
+    kept = world_turns(snaps.without_new_snaps(filled, curves, known, CHAIN, curves=curves))
+    assert kept[14, 2] == pytest.approx(40.0, abs=0.05)
+    assert world_turns(snaps.without_new_snaps(filled, curves, known, CHAIN)).max() <= snaps.SNAP_DEGREES
