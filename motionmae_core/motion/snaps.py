@@ -9,10 +9,12 @@ even turn's per frame: no more than the keys make any motion through them turn i
 turns along a gap add up to at least the turn between its keys), so no snap the motion the keys were taken from
 lacks. Beyond a joint's outermost keys, where no key bounds it, the base's own largest turn there is allowed;
 and a gap where the fill is the base is left as it is (the take's own curves, where the model was not trusted).
-Where the take's own curves are given (the animator's), a gap may also turn a bone as far as they turn it
+Where the base is the take's own curves (the animator's), a gap may also turn a bone as far as they turn it
 there: that turn is what the animator already has (a kick's leg swinging 50 degrees a frame), and taking it
 out of a fill that all but keeps the curves made a take worse than its keys (a Bandai-Namco-1 kick on another
-body keyed every 10 frames, the model kept at under 1 %: 1.19x the curves' error).
+body keyed every 10 frames, the model kept at under 1 %: 1.19x the curves' error). Not where the base is the
+first guess (short gaps): there the curves' turns are not what the fill was made from, and Blender's Bezier
+curves through keys every 5 frames turn a Bandai-Namco run's bones by over 30 degrees where the mocap does not.
 Turns are of the bones' world rotations, as an animator sees them, and so is the way back (a foot's local
 rotation taken back alone still snaps with its shin); the joints are taken from the root down, each on its
 parent's final rotations.
@@ -46,10 +48,10 @@ def without_new_snaps(
 ) -> np.ndarray:
     """``filled`` (T, J, 4) local quaternions, with each joint's rotations in a gap between its keys (``known``
     (T, J)) where its bone turns by more than SNAP_DEGREES in a frame, more than the even turn between the
-    gap's keys turns it per frame and more than the take's ``curves`` (T, J, 4; where given) turn it in that
-    gap, its world rotation slerped back towards ``base``'s (T, J, 4; equal to ``filled`` at the keys), then
-    from there towards the even turn, by the first of SHARES_TRIED that turns it no more than that; beyond
-    the outermost keys, towards ``base``'s, within the base's largest turn there."""
+    gap's keys turns it per frame and, where the base in that gap is the take's ``curves`` (T, J, 4; where
+    given), more than they turn it there, its world rotation slerped back towards ``base``'s (T, J, 4; equal
+    to ``filled`` at the keys), then from there towards the even turn, by the first of SHARES_TRIED that turns
+    it no more than that; beyond the outermost keys, towards ``base``'s, within the base's largest turn there."""
     base_world = forward_kinematics_quaternion(base, np.zeros((len(base), 3)), skeleton)[0]
     base_turns = one_frame_turns(base_world)
     curve_turns = None
@@ -80,7 +82,7 @@ def without_new_snaps(
                 first, last = keys[gap - 1], keys[gap]
                 even_turn = one_frame_turns(in_world[[first, last]])[0] / (last - first)
                 allowed = max(SNAP_DEGREES, float(even_turn) + ROUNDING_DEGREES)
-                if curve_turns is not None:
+                if curve_turns is not None and np.array_equal(base[frames, joint], curves[frames, joint]):
                     allowed = max(allowed, float(curve_turns[steps, joint].max()) + ROUNDING_DEGREES)
             else:
                 allowed = max(SNAP_DEGREES, float(base_turns[steps, joint].max()))

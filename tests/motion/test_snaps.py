@@ -110,8 +110,7 @@ def test_a_turn_from_one_key_to_the_next_is_the_keys_own():
 def test_a_turn_the_takes_curves_have_is_the_animators_and_kept():
     """The take's own curves turn the shin 40 degrees in a frame (a kick's swing, as the animator's keys give
     it); a fill that all but keeps them, turning 40.1 degrees there, is taken back only as far as the curves'
-    turn where the curves are given, and to the even turn's bound where they are not (the base a first guess of
-    the engine's own)."""
+    turn where the base is those curves, and to the even turn's bound where they are not given or not the base."""
     curves = shin_at(np.where(np.arange(21) >= 15, 40.0, 0.0))
     filled = shin_at(np.where(np.arange(21) >= 15, 40.0, 0.0) + 0.1 * (np.arange(21) == 15))
     known = keyed_every(21, 10)
@@ -119,3 +118,7 @@ def test_a_turn_the_takes_curves_have_is_the_animators_and_kept():
     kept = world_turns(snaps.without_new_snaps(filled, curves, known, CHAIN, curves=curves))
     assert kept[14, 2] == pytest.approx(40.0, abs=0.05)
     assert world_turns(snaps.without_new_snaps(filled, curves, known, CHAIN)).max() <= snaps.SNAP_DEGREES
+    # where the base is not the curves (the first guess, in short gaps) their turns are not what the fill was
+    # made from: taken back as without them
+    guess = shin_at(np.where(np.arange(21) >= 15, 39.0, 0.0))
+    assert world_turns(snaps.without_new_snaps(filled, guess, known, CHAIN, curves=curves)).max() <= snaps.SNAP_DEGREES
