@@ -20,6 +20,7 @@ mkdir -p "$out"
 "$motionmae" bench --data "$unseen" --checkpoint "$model" --protocol keys --json "$out/bn1_keys.json" | tee "$out/bn1_keys.txt"
 # the shipped model's add-on on third-party rigs and BN2 rig variants, in Blender (bpy)
 .venv/bin/python -m blender_addon.rig_benchmark --json "$out/rigs.json" | tee "$out/rigs.txt"
+.venv/bin/python scripts/short_takes_on_another_body.py --data "$cache" | tee "$out/short_takes.txt"
 "$motionmae" bench-h36m --data "$cache/h3.6m/dataset" --checkpoint "$h36m_model" --json "$out/h36m_pred.json" | tee "$out/h36m_pred.txt"
 # from the table's first line: Blender's BVH importer prints to stdout too
 "$motionmae" bench-speed --checkpoint "$model" --blender | sed -n '/^SPEED/,$p' | tee "$out/speed.txt"
