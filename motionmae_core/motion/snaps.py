@@ -10,9 +10,10 @@ turns along a gap add up to at least the turn between its keys), so no snap the 
 lacks. Beyond a joint's outermost keys, where no key bounds it, the base's own largest turn there is allowed;
 and a gap where the fill is the base is left as it is (the take's own curves, where the model was not trusted).
 Where the base is the take's own curves (the animator's), a gap may also turn a bone as far as they turn it
-there: that turn is what the animator already has (a kick's leg swinging 50 degrees a frame), and taking it
-out of a fill that all but keeps the curves made a take worse than its keys (a Bandai-Namco-1 kick on another
-body keyed every 10 frames, the model kept at under 1 %: 1.19x the curves' error). Not where the base is the
+there: that turn is what the animator already has, and taking it out of a fill that all but keeps the curves
+made a take worse than its keys (a Bandai-Namco-1 kick on another body keyed every 10 frames, the model kept at
+under 1 %, where the curves turn the neck, an arm and the kicking leg 30-36 degrees in a frame as the body spins,
+the mocap up to 30: taken to the even turn between the keys, 1.19x the curves' error). Not where the base is the
 first guess (short gaps): there the curves' turns are not what the fill was made from, and Blender's Bezier
 curves through keys every 5 frames turn a Bandai-Namco run's bones by over 30 degrees where the mocap does not.
 Turns are of the bones' world rotations, as an animator sees them, and so is the way back (a foot's local

@@ -108,7 +108,7 @@ def test_a_turn_from_one_key_to_the_next_is_the_keys_own():
 
 
 def test_a_turn_the_takes_curves_have_is_the_animators_and_kept():
-    """The take's own curves turn the shin 40 degrees in a frame (a kick's swing, as the animator's keys give
+    """The take's own curves turn the shin 40 degrees in a frame (a spinning kick, as the animator's keys give
     it); a fill that all but keeps them, turning 40.1 degrees there, is taken back only as far as the curves'
     turn where the base is those curves, and to the even turn's bound where they are not given or not the base."""
     curves = shin_at(np.where(np.arange(21) >= 15, 40.0, 0.0))
