@@ -20,7 +20,7 @@ import numpy as np
 from motionmae_core.app.cli import load_fill_model
 from motionmae_core.evaluation.provenance import provenance_line
 from motionmae_core.motion import bvh, engine
-from motionmae_core.motion.skeleton import Motion, Skeleton, forward_kinematics_quaternion
+from motionmae_core.motion.skeleton import Motion, Skeleton
 
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "motionmae_core" / "weights" / "motionmae-small-bandai.npz"
 BN1_TEST_CONTENTS = ("byebye", "kick", "walk-left")
@@ -50,11 +50,9 @@ def excerpts(path: str):
                 yield Motion(body, take.root_positions[frames], take.local_quaternions[frames], take.frame_time)
 
 
-def joint_error(truth: Motion, filled: Motion, known: np.ndarray) -> float:
-    """Mean joint distance from the truth on the frames without a key."""
-    _, true_positions = forward_kinematics_quaternion(truth.local_quaternions, truth.root_positions, truth.skeleton)
-    _, positions = forward_kinematics_quaternion(filled.local_quaternions, filled.root_positions, truth.skeleton)
-    return float(np.linalg.norm(positions - true_positions, axis=-1)[~known[:, 0]].mean())
+def joint_error(true_positions: np.ndarray, filled: Motion, known: np.ndarray) -> float:
+    """Mean joint distance from the true positions (T, J, 3) on the frames without a key."""
+    return float(np.linalg.norm(filled.global_positions() - true_positions, axis=-1)[~known[:, 0]].mean())
 
 
 def main() -> None:
@@ -67,12 +65,13 @@ def main() -> None:
     ratios: dict[tuple[str, int], list[float]] = {}
     for dataset, path in takes(args.data):
         for take in excerpts(path):
+            true_positions = take.global_positions()
             for k in (int(k) for k in args.k.split(",")):
                 known = np.zeros(take.local_quaternions.shape[:2], dtype=bool)
                 known[::k] = known[-1] = True
                 curves = engine.BezierCurves(take, known)
                 filled = engine.fill_motion(take, known, model, curves)
-                ratio = joint_error(take, filled, known) / joint_error(take, curves.motion, known)
+                ratio = joint_error(true_positions, filled, known) / joint_error(true_positions, curves.motion, known)
                 ratios.setdefault((dataset, k), []).append(ratio)
     print(f"short takes on another body (bones {BONE_SCALE}x): fill / the take's Bezier curves; {args.model.name}")
     print(provenance_line())
