@@ -18,6 +18,11 @@ mkdir -p "$out"
   | tee "$out/bn2_prediction.txt"
 "$motionmae" bench --data "$unseen" --checkpoint "$model" --json "$out/bn1_mib.json" | tee "$out/bn1_mib.txt"
 "$motionmae" bench --data "$unseen" --checkpoint "$model" --protocol keys --json "$out/bn1_keys.json" | tee "$out/bn1_keys.txt"
+# per content (the engine's first guess as a row): where the model's gain is, and where it adds nothing
+{ .venv/bin/python scripts/bench_by_content.py --data "$unseen" --model "$model"
+  echo
+  .venv/bin/python scripts/bench_by_content.py --data "$unseen" --model "$model" --protocol keys; } | tee "$out/bn1_by_content.txt"
+.venv/bin/python scripts/bench_by_content.py --data "$data" --model "$model" | tee "$out/bn2_mib_by_content.txt"
 # the shipped model's add-on on third-party rigs and BN2 rig variants, in Blender (bpy)
 .venv/bin/python -m blender_addon.rig_benchmark --json "$out/rigs.json" | tee "$out/rigs.txt"
 .venv/bin/python scripts/short_takes_on_another_body.py --data "$cache" | tee "$out/short_takes.txt"
