@@ -9,7 +9,10 @@ keys that the model corrects: what the engine gives where it turns the model dow
 each model through the engine, each over interpolation's. Found with it (session 18, docs/results/bn1_by_content.txt):
 on Bandai-Namco-1's test contents, which no training file holds, the shipped model is far better than
 interpolation and its own first guess on walk-left (whose mirror image, walk-right, it was trained on) and worse
-than both on byebye and kick.
+than both on byebye and kick. With ``--seen CONTENT`` (Bandai-Namco-1) the named train contents are scored in place
+of the test split (the L2P statistics then come from the other files): how well the model fits motion it was trained
+on, to set beside how it does on contents it was not (session 30: walk-right, trained on, 0.51x interpolation's L2P at
+n = 15, held-out walk-left 0.53x; Bandai-Namco-2's walks 0.21x).
 """
 
 from __future__ import annotations
@@ -49,8 +52,18 @@ def main() -> None:
         metavar="FILE",
         help="Weights (.npz) or a checkpoint (.pt); default: the shipped one.",
     )
+    parser.add_argument(
+        "--seen",
+        action="append",
+        metavar="CONTENT",
+        help="Bandai-Namco-1 only: score this train content instead of the test split (repeatable).",
+    )
     args = parser.parse_args()
     dataset = windows.dataset_of(args.data)
+    if args.seen:
+        if dataset != "bandai1":
+            parser.error("--seen names Bandai-Namco-1 contents")
+        windows.BANDAI_1_TEST_CONTENTS = tuple(args.seen)  # the split every loader below reads
     models = {Path(path).stem: load_fill_model(Path(path)) for path in args.model or [runtime.shipped_model_path()]}
     methods = {FIRST_GUESS: lambda roots, rotations, known, skeleton: baselines.first_guess(roots, rotations, known)}
     methods.update({name: benchmark.engine_method(model) for name, model in models.items()})
