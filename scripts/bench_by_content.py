@@ -9,10 +9,9 @@ keys that the model corrects: what the engine gives where it turns the model dow
 each model through the engine, each over interpolation's. Found with it (session 18, docs/results/bn1_by_content.txt):
 on Bandai-Namco-1's test contents, which no training file holds, the shipped model is far better than
 interpolation and its own first guess on walk-left (whose mirror image, walk-right, it was trained on) and worse
-than both on byebye and kick. With ``--seen CONTENT`` (Bandai-Namco-1) the named train contents are scored in place
-of the test split (the L2P statistics then come from the other files): how well the model fits motion it was trained
-on, to set beside how it does on contents it was not (session 30: walk-right, trained on, 0.51x interpolation's L2P at
-n = 15, held-out walk-left 0.53x; Bandai-Namco-2's walks 0.21x).
+than both on byebye and kick. With ``--seen CONTENT`` (Bandai-Namco-1) the named train contents are scored
+instead, one at a time (the L2P statistics then from every other file): how well the model fits motion it was
+trained on, beside how it does on contents it was not (docs/results/bn1_seen_contents.txt).
 """
 
 from __future__ import annotations
@@ -42,6 +41,21 @@ def files_by_test_content(data_dir: Path, dataset: str) -> tuple[list[Path], dic
     return train, dict(test)
 
 
+def scored_contents(data_dir: Path, dataset: str, seen: list[str] | None):
+    """(content, the files its L2P statistics come from, its files): each test content against the train split,
+    or each ``seen`` train content against every other file (the test split moved onto that content alone)."""
+    if not seen:
+        train, test = files_by_test_content(data_dir, dataset)
+        yield from ((content, train, files) for content, files in test.items())
+        return
+    for content in seen:
+        windows.BANDAI_1_TEST_CONTENTS = (content,)  # the split that every loader reads while it is scored
+        others, files = files_by_test_content(data_dir, dataset)
+        if content not in files:
+            raise SystemExit(f"{data_dir}: no file of content {content!r}")
+        yield content, others, files[content]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--data", required=True, type=Path, help="A Bandai-Namco-1 or -2 folder of BVH files.")
@@ -60,18 +74,15 @@ def main() -> None:
     )
     args = parser.parse_args()
     dataset = windows.dataset_of(args.data)
-    if args.seen:
-        if dataset != "bandai1":
-            parser.error("--seen names Bandai-Namco-1 contents")
-        windows.BANDAI_1_TEST_CONTENTS = tuple(args.seen)  # the split every loader below reads
+    if args.seen and dataset != "bandai1":
+        parser.error("--seen names Bandai-Namco-1 contents")
     models = {Path(path).stem: load_fill_model(Path(path)) for path in args.model or [runtime.shipped_model_path()]}
     methods = {FIRST_GUESS: lambda roots, rotations, known, skeleton: baselines.first_guess(roots, rotations, known)}
     methods.update({name: benchmark.engine_method(model) for name, model in models.items()})
-    train, test = files_by_test_content(args.data, dataset)
     column = "n" if args.protocol == "mib" else "k"
     print(f"{args.data} ({dataset}), {args.protocol} protocol, L2P per test content (method / interpolation)")
     print(provenance_line())
-    for content, files in test.items():
+    for content, train, files in scored_contents(args.data, dataset, args.seen):
         with tempfile.TemporaryDirectory() as folder:
             for path in train + files:
                 (Path(folder) / path.name).symlink_to(path.resolve())
