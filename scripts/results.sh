@@ -22,6 +22,9 @@ mkdir -p "$out"
 { .venv/bin/python scripts/bench_by_content.py --data "$unseen" --model "$model"
   echo
   .venv/bin/python scripts/bench_by_content.py --data "$unseen" --model "$model" --protocol keys; } | tee "$out/bn1_by_content.txt"
+# the same on the train contents, one at a time: how well the model fits motion it was trained on
+.venv/bin/python scripts/bench_by_content.py --data "$unseen" --model "$model" --seen bow --seen call --seen punch \
+  --seen run --seen walk --seen walk-back --seen walk-right | tee "$out/bn1_seen_contents.txt"
 .venv/bin/python scripts/bench_by_content.py --data "$data" --model "$model" | tee "$out/bn2_mib_by_content.txt"
 # the shipped model's add-on on third-party rigs and BN2 rig variants, in Blender (bpy)
 .venv/bin/python -m blender_addon.rig_benchmark --json "$out/rigs.json" | tee "$out/rigs.txt"
