@@ -48,12 +48,16 @@ def scored_contents(data_dir: Path, dataset: str, seen: list[str] | None):
         train, test = files_by_test_content(data_dir, dataset)
         yield from ((content, train, files) for content, files in test.items())
         return
-    for content in seen:
-        windows.BANDAI_1_TEST_CONTENTS = (content,)  # the split that every loader reads while it is scored
-        others, files = files_by_test_content(data_dir, dataset)
-        if content not in files:
-            raise SystemExit(f"{data_dir}: no file of content {content!r}")
-        yield content, others, files[content]
+    test_contents = windows.BANDAI_1_TEST_CONTENTS
+    try:
+        for content in seen:
+            windows.BANDAI_1_TEST_CONTENTS = (content,)  # the split that every loader reads while it is scored
+            others, files = files_by_test_content(data_dir, dataset)
+            if content not in files:
+                raise SystemExit(f"{data_dir}: no file of content {content!r}")
+            yield content, others, files[content]
+    finally:
+        windows.BANDAI_1_TEST_CONTENTS = test_contents
 
 
 def main() -> None:
@@ -80,7 +84,8 @@ def main() -> None:
     methods = {FIRST_GUESS: lambda roots, rotations, known, skeleton: baselines.first_guess(roots, rotations, known)}
     methods.update({name: benchmark.engine_method(model) for name, model in models.items()})
     column = "n" if args.protocol == "mib" else "k"
-    print(f"{args.data} ({dataset}), {args.protocol} protocol, L2P per test content (method / interpolation)")
+    scored = "train content, each scored as the test split" if args.seen else "test content"
+    print(f"{args.data} ({dataset}), {args.protocol} protocol, L2P per {scored} (method / interpolation)")
     print(provenance_line())
     for content, train, files in scored_contents(args.data, dataset, args.seen):
         with tempfile.TemporaryDirectory() as folder:
