@@ -184,13 +184,17 @@ def load_windows(
     dataset: str | None = None,
     cache_dir: str | os.PathLike | None = None,
     progress: bool = True,
+    speed: float = 1.0,
 ) -> MotionWindows:
     """Prepared windows of ``split`` ('train' or 'test') of the BVH files in
     ``data_dir``; ``dataset`` ('bandai' or 'lafan1') is detected from the file
-    names when not given."""
+    names when not given; ``speed``: the clips played that many times faster
+    first (:func:`played_faster`)."""
     if window < CONTEXT_FRAMES:
         raise ValueError(f"a window needs at least {CONTEXT_FRAMES} frames (facing is taken at frame 9), not {window}")
     clips = load_clips(data_dir, split, dataset, cache_dir, progress)
+    if speed != 1.0:
+        clips = played_faster(clips, speed)
     starts_per_clip = [window_starts(length, window, offset) for length in clips.lengths]
     file_index = np.concatenate([np.full(len(s), i) for i, s in enumerate(starts_per_clip)]).astype(np.int64)
     start_frame = np.concatenate(starts_per_clip).astype(np.int64)
@@ -206,6 +210,35 @@ def load_windows(
         file_index=file_index,
         start_frame=start_frame,
         frame_time=clips.frame_time,
+    )
+
+
+def played_faster(clips: Clips, speed: float) -> Clips:
+    """Every clip played ``speed`` times as fast at the same frame rate: frame t shows the clip's time
+    t * speed, between its frames by linear interpolation of the root and normalised interpolation of the
+    (sign-continuous) quaternions. An animator's take is often faster than Bandai-Namco's walks and
+    waves: on Bandai-Namco-2's test windows played twice as fast, the model trained at their own pace
+    kept 6 % of its 63 % gain on its first guess with keys every 10 frames."""
+    if speed <= 0.0:
+        raise ValueError(f"speed must be positive, not {speed}")
+    sources, lengths = [], []
+    for first, length in zip(clips.first_frames, clips.lengths, strict=True):
+        times = np.arange(0.0, length - 1 + 1e-9, speed)
+        sources.append(first + times)
+        lengths.append(len(times))
+    time = np.concatenate(sources)
+    before = np.floor(time).astype(np.int64)
+    after = np.minimum(before + 1, len(clips.root_positions) - 1)
+    weight = (time - before)[:, None]
+    roots = (1.0 - weight) * clips.root_positions[before] + weight * clips.root_positions[after]
+    quaternions = (1.0 - weight[..., None]) * clips.local_quaternions[before] + weight[
+        ..., None
+    ] * clips.local_quaternions[after]
+    return dataclasses.replace(
+        clips,
+        lengths=np.array(lengths, dtype=np.int64),
+        root_positions=roots,
+        local_quaternions=rotations.normalize_quaternion(quaternions),
     )
 
 

@@ -48,6 +48,12 @@ def _settings_options(command):
         click.option("--seed", type=int, default=None),
         click.option("--checkpoint-every", type=int, default=None, help="Steps between checkpoints."),
         click.option("--validate-every", type=int, default=None, help="Steps between validations."),
+        click.option(
+            "--faster",
+            type=click.FloatRange(min=1.0, min_open=True),
+            multiple=True,
+            help="Also train on the BVH clips played this many times as fast (repeat for several speeds).",
+        ),
         click.option("--threads", type=int, default=None, help="CPU threads per process (torch.set_num_threads)."),
         click.option("--resume", is_flag=True, help="Continue from <out>/<stage>.pt."),
     ]
@@ -64,6 +70,7 @@ def _settings(stage: str, options: dict) -> TrainingConfig:
         torch.set_num_threads(threads)
     names = ("steps", "minutes", "batch_size", "learning_rate", "seed", "checkpoint_every", "validate_every")
     changes = {name: options.pop(name) for name in names}
+    changes["faster"] = tuple(options.pop("faster")) or None
     return replace(STAGE_DEFAULTS[stage], **{name: value for name, value in changes.items() if value is not None})
 
 

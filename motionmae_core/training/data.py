@@ -56,11 +56,13 @@ TRAINING_DATASETS = (*windows.DATASETS, H36M)
 
 
 def load_training_data(
-    data_dir, window: int, offset: int, dataset: str | None = None, progress: bool = True
+    data_dir, window: int, offset: int, dataset: str | None = None, progress: bool = True, faster=()
 ) -> TrainingData:
     """The train split of ``data_dir`` in windows: a BVH folder (or several, on one skeleton: a sequence
     of folders) with every 20th file of each held out for validation, or (``dataset="h36m"``)
-    Human3.6M's train subjects with S11 for validation."""
+    Human3.6M's train subjects with S11 for validation. A BVH folder's train files are also windowed
+    played each of ``faster``'s times as fast (:func:`.windows.played_faster`); validation stays at the
+    files' own pace."""
     if dataset == H36M:
         train = h36m_windows.load_h36m_windows(
             data_dir, h36m_windows.TRAIN_SUBJECTS, window, offset, phases=h36m_windows.TRAINING_PHASES
@@ -75,21 +77,28 @@ def load_training_data(
         frame_rate = float(h36m_windows.FRAME_RATE_HZ)
     else:
         data_dirs = [data_dir] if isinstance(data_dir, str | os.PathLike) else list(data_dir)
-        parts = [
-            windows.load_windows(folder, "train", window, offset, dataset=dataset, progress=progress)
-            for folder in data_dirs
-        ]
-        skeleton = parts[0].skeleton
-        for folder, part in zip(data_dirs[1:], parts[1:], strict=True):
-            windows.check_same_skeleton(skeleton, part.skeleton, str(folder), str(data_dirs[0]))
-        # float32 part by part: the float64 windows of all folders at once would need twice the memory
-        root_positions = np.concatenate([part.root_positions.astype(np.float32) for part in parts])
-        local_quaternions = np.concatenate([part.local_quaternions.astype(np.float32) for part in parts])
-        held_out = np.concatenate([part.file_index % VALIDATION_FILE_STRIDE == 0 for part in parts])
+        # float32 part by part: the float64 windows of all parts at once would need twice the memory
+        root_parts, quaternion_parts, held_out = [], [], []
+        for speed in (1.0, *faster):
+            for folder in data_dirs:
+                part = windows.load_windows(
+                    folder, "train", window, offset, dataset, progress=progress and speed == 1.0, speed=speed
+                )
+                if not root_parts:
+                    skeleton, frame_time = part.skeleton, part.frame_time
+                windows.check_same_skeleton(skeleton, part.skeleton, str(folder), str(data_dirs[0]))
+                validation_file = part.file_index % VALIDATION_FILE_STRIDE == 0
+                kept = np.ones(len(part), dtype=bool) if speed == 1.0 else ~validation_file
+                root_parts.append(part.root_positions[kept].astype(np.float32))
+                quaternion_parts.append(part.local_quaternions[kept].astype(np.float32))
+                held_out.append(validation_file[kept] & (speed == 1.0))
+                del part
+        root_positions, local_quaternions = np.concatenate(root_parts), np.concatenate(quaternion_parts)
+        held_out = np.concatenate(held_out)
+        del root_parts, quaternion_parts
         datasets = [dataset or windows.dataset_of(folder) for folder in data_dirs]
         validation_files = f"every {VALIDATION_FILE_STRIDE}th train file"
-        frame_rate = round(1.0 / parts[0].frame_time, 3)
-        del parts
+        frame_rate = round(1.0 / frame_time, 3)
     if held_out.all() or not held_out.any():
         raise ValueError(f"{data_dir}: too few train files to hold some out for validation")
     all_windows = WindowData(torch.from_numpy(root_positions), torch.from_numpy(local_quaternions))
@@ -105,6 +114,7 @@ def load_training_data(
         "train_windows": int((~held_out).sum()),
         "validation_windows": len(validation),
         "validation_files": validation_files,
+        "faster": list(faster),
     }
     return TrainingData(
         skeleton, all_windows.subset(torch.from_numpy(~held_out)), all_windows.subset(validation), description

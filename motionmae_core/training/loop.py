@@ -39,6 +39,7 @@ class TrainingConfig:
     # frames between the starts of training windows: 2 gives five times the distinct windows of 10
     # (at 10, an H36M model fitted its 14,800 windows while its S11 validation error stood still)
     window_offset: int = 2
+    faster: tuple[float, ...] = ()  # the train clips also played this many times as fast (each)
     checkpoint_every: int = 500
     validate_every: int = 500
     # the other losses weigh 1; at 1 the phase loss was the largest term of early fine-tuning

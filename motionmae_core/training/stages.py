@@ -111,7 +111,9 @@ def train_phase_module(
     processes = start_processes()
     run, checkpoint = begin_run("pae", out_dir, settings, processes, resume)
     config = model_config(size) if checkpoint is None else checkpoint_config(checkpoint, run.checkpoint_path)
-    data = load_training_data(data_dir, config.window_length, settings.window_offset, dataset, processes.is_main)
+    data = load_training_data(
+        data_dir, config.window_length, settings.window_offset, dataset, processes.is_main, settings.faster
+    )
     curves = curves_of(data.skeleton, data.train).to(processes.device)
     validation_curves = curves_of(data.skeleton, data.validation).to(processes.device)
 
@@ -274,7 +276,9 @@ def pretrain(
             model = model_from_checkpoint(checkpoint, run.checkpoint_path)
             phase_model = phase_model_from_checkpoint(checkpoint, run.checkpoint_path) if checkpoint["phase"] else None
             extra = {key: checkpoint["training"].get(key) for key in ("size", "phase_checkpoint")}
-            data = load_training_data(data_dir, model.window_length, settings.window_offset, dataset, processes.is_main)
+            data = load_training_data(
+                data_dir, model.window_length, settings.window_offset, dataset, processes.is_main, settings.faster
+            )
             _check_same_skeleton(model.skeleton, data, run.checkpoint_path)
             return _train_model("pretrain", run, data, model, phase_model, extra)
 
@@ -288,7 +292,9 @@ def pretrain(
             phase_source = load_checkpoint(phase_checkpoint)
             phase_model = phase_model_from_checkpoint(phase_source, phase_checkpoint)
             config = replace(config, phase=phase_model.config)
-        data = load_training_data(data_dir, config.window_length, settings.window_offset, dataset, processes.is_main)
+        data = load_training_data(
+            data_dir, config.window_length, settings.window_offset, dataset, processes.is_main, settings.faster
+        )
         if phase_model is not None:
             _check_same_skeleton(checkpoint_skeleton(phase_source, phase_checkpoint), data, phase_checkpoint)
         config = replace(config, frame_rate=data.description["frame_rate"])
@@ -320,7 +326,9 @@ def finetune(
             source, path, init = checkpoint, run.checkpoint_path, checkpoint["training"].get("init_checkpoint")
         model = model_from_checkpoint(source, path)
         phase_model = phase_model_from_checkpoint(source, path) if source["phase"] else None
-        data = load_training_data(data_dir, model.window_length, settings.window_offset, dataset, processes.is_main)
+        data = load_training_data(
+            data_dir, model.window_length, settings.window_offset, dataset, processes.is_main, settings.faster
+        )
         _check_same_skeleton(model.skeleton, data, path)
         if model.config.frame_rate is None:  # a model written before the frame rate was recorded
             model.config = replace(model.config, frame_rate=data.description["frame_rate"])

@@ -295,3 +295,24 @@ def test_bandai_namco_1_reads_although_its_headers_differ_in_static_offsets(band
         windows.BANDAI_1_TEST_CONTENTS
     )
     assert len(test) > 50 and test.skeleton.num_joints == 21
+
+
+def test_played_faster_keeps_each_clip_apart_and_samples_it_at_the_new_pace():
+    skeleton = make_skeleton()
+    _, roots, quaternions = random_windows(num_windows=1, window=21, seed=3)
+    quaternions = rotations.remove_quaternion_sign_flips(quaternions[0])
+    clips = windows.Clips(skeleton, ("a.bvh", "b.bvh"), np.array([11, 10]), roots[0], quaternions, frame_time=1 / 30)
+    faster = windows.played_faster(clips, 2.0)
+    # a clip of 11 frames at twice the pace: times 0, 2, ..., 10; one of 10 frames: 0, 2, ..., 8
+    assert faster.lengths.tolist() == [6, 5]
+    np.testing.assert_allclose(faster.root_positions[:6], roots[0, 0:11:2])
+    np.testing.assert_allclose(faster.root_positions[6:], roots[0, 11:21:2])
+    np.testing.assert_allclose(faster.local_quaternions[6:], quaternions[11:21:2], atol=1e-12)
+    assert faster.frame_time == clips.frame_time and faster.files == clips.files
+
+    half_pace = windows.played_faster(clips, 1.5)  # times 0, 1.5, ..., 9: between frames, halfway
+    assert half_pace.lengths.tolist() == [7, 7]
+    np.testing.assert_allclose(half_pace.root_positions[1], (roots[0, 1] + roots[0, 2]) / 2)
+    np.testing.assert_allclose(np.linalg.norm(half_pace.local_quaternions, axis=-1), 1.0)
+    with pytest.raises(ValueError, match="positive"):
+        windows.played_faster(clips, 0.0)

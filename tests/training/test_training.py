@@ -67,6 +67,26 @@ def test_validation_windows_come_from_held_out_files(clips_dir):
 
 
 @pytest.mark.real_data
+def test_faster_copies_add_train_windows_and_keep_validation_at_the_files_pace(clips_dir):
+    data = load_training_data(clips_dir, 65, 10, progress=False)
+    faster = load_training_data(clips_dir, 65, 10, progress=False, faster=(2.0,))
+    assert faster.description["faster"] == [2.0]
+    torch.testing.assert_close(faster.validation.root_positions, data.validation.root_positions)
+    # the clips' own windows first, then those of their train files at twice the pace: fewer than half as many
+    # (a clip half as long gives fewer than half the windows)
+    assert torch.equal(faster.train.root_positions[: len(data.train)], data.train.root_positions)
+    added = len(faster.train) - len(data.train)
+    assert 0.1 * len(data.train) < added < 0.5 * len(data.train)
+
+    # twice the pace: the root travels about twice as far per frame
+    def step(windows):
+        return (windows.root_positions[:, 1:, [0, 2]] - windows.root_positions[:, :-1, [0, 2]]).norm(dim=-1).mean()
+
+    ratio = step(faster.train.subset(slice(len(data.train), None))) / step(data.train)
+    assert 1.8 < float(ratio) < 2.2
+
+
+@pytest.mark.real_data
 @pytest.mark.slow
 def test_three_stages_write_checkpoints_logs_and_resume(clips_dir, tmp_path):
     out = tmp_path / "run"
@@ -118,12 +138,16 @@ def test_three_stages_write_checkpoints_logs_and_resume(clips_dir, tmp_path):
 def test_commands_train_a_baseline_decoder_and_refuse_to_overwrite(clips_dir, tmp_path):
     runner = CliRunner()
     common = ["pretrain", "--data", str(clips_dir), "--size", "tiny", "--steps", "3", "--batch-size", "2"]
-    arguments = [*common, "--out", str(tmp_path / "baseline"), "--decoder", "B", "--threads", "2"]
+    arguments = [*common, "--out", str(tmp_path / "baseline"), "--decoder", "B", "--threads", "2", "--faster", "2"]
     result = runner.invoke(commands.main, arguments)
     assert result.exit_code == 0, result.output
     assert json.loads(result.output.strip().splitlines()[-1])["step"] == 3
     checkpoint = load_checkpoint(tmp_path / "baseline" / "pretrain.pt")
     assert checkpoint["config"]["decoder"] == "B" and checkpoint["phase"] is None
+    assert checkpoint["training"]["settings"]["faster"] == (2.0,)
+    assert checkpoint["training"]["data"]["faster"] == [2.0]
+    slower = runner.invoke(commands.main, [*common, "--out", str(tmp_path / "slower"), "--faster", "0.5"])
+    assert slower.exit_code != 0 and "--faster" in slower.output
 
     again = runner.invoke(commands.main, arguments)
     assert again.exit_code != 0 and "pass --resume" in again.output
