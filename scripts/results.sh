@@ -26,6 +26,11 @@ mkdir -p "$out"
 .venv/bin/python scripts/bench_by_content.py --data "$unseen" --model "$model" --seen bow --seen call --seen punch \
   --seen run --seen walk --seen walk-back --seen walk-right | tee "$out/bn1_seen_contents.txt"
 .venv/bin/python scripts/bench_by_content.py --data "$data" --model "$model" | tee "$out/bn2_mib_by_content.txt"
+# the protocols on BN2's test clips played faster: the model's gain on its first guess shrinks with the pace
+{ .venv/bin/python scripts/bench_by_pace.py --data "$data" --model "$model" --windows 300
+  echo
+  .venv/bin/python scripts/bench_by_pace.py --data "$data" --model "$model" --windows 300 --protocol mib; } \
+  | tee "$out/bn2_by_pace.txt"
 # the shipped model's add-on on third-party rigs and BN2 rig variants, in Blender (bpy)
 .venv/bin/python -m blender_addon.rig_benchmark --json "$out/rigs.json" | tee "$out/rigs.txt"
 .venv/bin/python scripts/short_takes_on_another_body.py --data "$cache" | tee "$out/short_takes.txt"
