@@ -223,7 +223,8 @@ def read_armature_motion(armature, scene, method="spline", extra_frames: int = 0
         keys.bone_channels(fcurves, pose_bone, keys.rotation_property(pose_bone)) if pose_bone else None
         for pose_bone in pose_bones
     ]
-    root_location = keys.bone_channels(fcurves, pose_bones[0], "location")
+    own_root_location = keys.bone_channels(fcurves, pose_bones[0], "location")
+    travel_bone, root_location = _travel(armature, fcurves, mapping, own_root_location)
     keyed_frames = [rotation.keyed_frames() if rotation else np.zeros(0, np.int64) for rotation in rotations]
     keyed_frames[0] = np.union1d(keyed_frames[0], root_location.keyed_frames())
     all_frames = np.unique(np.concatenate(keyed_frames))
@@ -256,12 +257,25 @@ def read_armature_motion(armature, scene, method="spline", extra_frames: int = 0
             _rotation(pose_bone, rotation, frames) if rotation else None
             for pose_bone, rotation in zip(pose_bones, rotations, strict=True)
         ],
-        root_location.values(frames),
+        own_root_location.values(frames),
         chain_poses,
         frame_time=scene.render.fps_base / scene.render.fps,
         name=armature.name,
+        travel_bone=travel_bone,
     )
     return ArmatureMotion(armature, first_frame, bones, rotations, root_location, take)
+
+
+def _travel(armature, fcurves, mapping: retarget.Retarget, root_location: keys.Channels):
+    """(travel bone, its location channels): where the root bone's location is not animated, the nearest bone
+    above it whose location is (:attr:`rig_fill.RigTake.travel_bone`); else (-1, the root bone's own)."""
+    if root_location.is_animated:
+        return -1, root_location
+    for bone in reversed(mapping.chains[0]):
+        location = keys.bone_channels(fcurves, armature.pose.bones[mapping.rig.names[bone]], "location")
+        if location.is_animated:
+            return bone, location
+    return -1, root_location
 
 
 def _read_rigify_motion(armature, scene, fcurves, skeleton, extra_frames: int) -> ArmatureMotion:

@@ -50,6 +50,10 @@ class RigTake:
     chain_poses: dict[int, tuple[BoneRotation, np.ndarray]] = field(default_factory=dict)
     frame_time: float = 1 / 30
     name: str = ""
+    # a bone above the root's (of chain_poses) whose location carries the root's travel, where the root bone's
+    # own location is not animated (an iClone rig's RL_BoneRoot, a game rig's root-motion bone); the fill
+    # moves it, not the root bone, and its location keys are the root's. -1: none, the root bone moves itself.
+    travel_bone: int = -1
 
     @property
     def known(self) -> np.ndarray:
@@ -63,8 +67,9 @@ class NothingToWrite(ValueError):
 @dataclass(frozen=True)
 class RigFill:
     """What to key: per joint its bone's rotation values (T, C) in the bone's mode (None without a bone),
-    the root bone's locations (T, 3), and the filled motion on the model's skeleton; for an operation,
-    the frames (T, J) that get keys and how many gaps they are in."""
+    the locations (T, 3) of the bone that carries the root's travel (the take's travel bone, else the root
+    bone), and the filled motion on the model's skeleton; for an operation, the frames (T, J) that get keys
+    and how many gaps they are in."""
 
     rotations: list[np.ndarray | None]
     root_locations: np.ndarray
@@ -123,7 +128,10 @@ class RigCurves:
             ],
             root_locations=thinned(take.root_locations[frames], keyed[:, 0]),
             chain_poses={
-                bone: (BoneRotation(rotation.mode, rotation.values[frames]), location[frames])
+                bone: (
+                    BoneRotation(rotation.mode, rotation.values[frames]),
+                    thinned(location[frames], keyed[:, 0]) if bone == take.travel_bone else location[frames],
+                )
                 for bone, (rotation, location) in take.chain_poses.items()
             },
         )
@@ -168,6 +176,8 @@ def fill_rig(
     pose_quaternions, root_locations = retarget.model_to_rig(
         take.mapping, filled.root_positions, filled.local_quaternions, *bone_poses[0]
     )
+    if take.travel_bone >= 0:
+        root_locations = _travel_locations(take, root_locations, *bone_poses[1])
     values: list[np.ndarray | None] = [None] * len(take.rotations)
     euler_joints: dict[str, list[int]] = {}
     for joint, rotation in enumerate(take.rotations):
@@ -189,6 +199,19 @@ def fill_rig(
         for column, joint in enumerate(joints):
             values[joint] = euler[:, column]
     return RigFill(values, root_locations, filled, kept_curves=kept_curves)
+
+
+def _travel_locations(take: RigTake, root_locations: np.ndarray, bone_quaternions, bone_locations) -> np.ndarray:
+    """(T, 3) the travel bone's locations that put the root bone's head where ``root_locations`` (T, 3), as
+    the root bone's own, would, the root bone keeping its location (``bone_quaternions`` (T, N, 4) and
+    ``bone_locations`` (T, N, 3): the rig's poses as the curves give them). The head moves with the travel
+    bone's location as the frame that location applies in moves it (linearly: the bones between keep their
+    poses), so the change the root bone's own location would make is carried over to it."""
+    rig, root = take.mapping.rig, take.mapping.joint_bones[0]
+    root_frames = rig.pose_frames(root, bone_quaternions, bone_locations)[:, :3, :3]
+    travel_frames = rig.pose_frames(take.travel_bone, bone_quaternions, bone_locations)[:, :3, :3]
+    head_moves = np.einsum("tij,tj->ti", root_frames, root_locations - take.root_locations)
+    return bone_locations[:, take.travel_bone] + np.linalg.solve(travel_frames, head_moves[..., None])[..., 0]
 
 
 def _same_motion(a: Motion, b: Motion, where: np.ndarray) -> bool:

@@ -548,3 +548,37 @@ def test_the_report_says_when_the_fill_kept_the_takes_curves(addon, empty_blend,
     for curve, state in before.items():
         for attribute, values in state.items():
             np.testing.assert_array_equal(after[curve][attribute], values)
+
+
+@pytest.mark.real_data
+def test_a_bone_above_the_hips_that_carries_the_travel_is_keyed_with_the_fill(addon, empty_blend, data_cache):
+    """An iClone / CC3 export (rigs-dev): RL_BoneRoot above the hips carries the run's travel, the hips bone
+    has no location keys. Fill Gaps with the model keys RL_BoneRoot's location in the gaps, so that the hips go
+    where the engine's fill puts them, and gives the hips bone no location keys (before, the root's fill was
+    not written at all: the travel stayed on Blender's curves, 1.8x the error of the add-on's spline at keys
+    every 5 frames on the rig benchmark)."""
+    from blender_addon import fill
+
+    path = data_cache / "rigs-dev" / "other" / "cc3_iclone_cmu002_03_runjog.bvh"
+    if not path.is_file():
+        pytest.skip(f"{path} is missing")
+    bpy = empty_blend
+    armature = import_clip(bpy, path)
+    keyed_frames = np.arange(1, 62, 10)
+    block(armature, keyed_frames)
+    scene, method = bpy.context.scene, fill.resolve_method("")
+    data = fill.read_armature_motion(armature, scene, method)
+    assert data.take.mapping.rig.names[data.take.travel_bone] == "RL_BoneRoot"
+    expected = engine.fill_motion(data.motion, data.known, method, data.curves)
+    travel = ('pose.bones["RL_BoneRoot"].location', 0)
+    before = snapshot(armature)
+    assert ('pose.bones["CC_Base_Hip"].location', 0) not in before
+    assert run_operator(bpy, "fill_gaps", method="MODEL", scope="ALL") == {"FINISHED"}
+    after = snapshot(armature)
+    assert_original_keys_kept(before, after)
+    assert after.keys() == before.keys()  # no location keys on the hips bone
+    assert new_key_frames(before, after, travel) == sorted(set(range(1, 62)) - set(keyed_frames))
+    filled = fill.read_armature_motion(armature, scene, method)
+    unknown = ~data.known[:, 0]
+    np.testing.assert_allclose(filled.motion.root_positions[unknown], expected.root_positions[unknown], atol=1e-3)
+    assert np.abs(expected.root_positions - data.curves.motion.root_positions)[unknown].max() > 0.5

@@ -162,3 +162,69 @@ def test_the_curves_through_fewer_keys_are_blenders_in_each_bones_own_channels()
     again = keyed_curves.through(slice(None), keyed.known)
     np.testing.assert_allclose(again.local_quaternions, keyed_curves.motion.local_quaternions, atol=1e-12)
     np.testing.assert_allclose(again.root_positions, keyed_curves.motion.root_positions, atol=1e-12)
+
+
+def make_travelling_take(key_every: int = 6) -> rig_fill.RigTake:
+    """:func:`make_take`'s rig under a 'Root' bone that carries the travel (an iClone rig's RL_BoneRoot), in an
+    object turned and scaled as an FBX import is: the root bone's own location stays still, the Root's
+    location and rotation move on every frame, keyed where the joints are."""
+    take = make_take(key_every)
+    heads = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.5], [0.0, 0.0, 2.0]])
+    rest = np.tile(np.eye(4), (4, 1, 1))
+    rest[:, :3, 3] = heads
+    world = np.diag([0.01, 0.01, 0.01, 1.0])
+    world[:3, :3] = 0.01 * rotations.quaternion_to_matrix(rotations.axis_angle_to_quaternion(np.array([1.57, 0, 0])))
+    rig = retarget.Rig(("Root", "Hips", "Spine", "Head"), [-1, 0, 1, 2], rest, heads + [0.0, 0.0, 0.5], world)
+    skeleton = take.mapping.skeleton
+    mapping = retarget.Retarget(rig, skeleton, [1, 2, 3], np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)), scale=100.0)
+    time = np.linspace(0.0, 2.0, FRAMES)
+    travel = np.stack([2.0 * time + 0.3 * np.sin(5 * time), 0.2 * np.cos(4 * time), 0 * time], -1)
+    facing = rotations.axis_angle_to_quaternion(np.stack([0 * time, 0 * time, 0.8 * time], -1))
+    return replace(
+        take,
+        mapping=mapping,
+        root_locations=np.tile([0.0, 0.0, 0.1], (FRAMES, 1)),  # still: the Root moves the body
+        chain_poses={0: (rig_fill.BoneRotation("QUATERNION", facing), travel)},
+        travel_bone=0,
+    )
+
+
+def test_a_bone_that_carries_the_roots_travel_is_what_the_fill_moves():
+    """Where the root's travel is on a bone above the root bone, the filled locations are that bone's, and,
+    with the root bone's own location as it was, put the root where the filled motion has it."""
+    take = make_travelling_take()
+    filled = rig_fill.fill_rig(take, "interpolation")
+    bone_quaternions = np.tile([1.0, 0.0, 0.0, 0.0], (FRAMES, 4, 1))
+    bone_quaternions[:, 0] = take.chain_poses[0][0].values
+    for joint, (mode, values) in enumerate(zip(MODES, filled.rotations, strict=True)):
+        bone_quaternions[:, joint + 1] = rig_fill.BoneRotation(mode, values).quaternions()
+    bone_locations = np.zeros((FRAMES, 4, 3))
+    bone_locations[:, 0], bone_locations[:, 1] = filled.root_locations, take.root_locations
+    root_positions, _ = retarget.rig_to_model(take.mapping, bone_quaternions, bone_locations)
+    np.testing.assert_allclose(root_positions, filled.motion.root_positions, atol=1e-9)
+    keyed = take.keyed[:, 0]
+    np.testing.assert_allclose(filled.root_locations[keyed], take.chain_poses[0][1][keyed], atol=1e-12)
+    # the fill's root between the keys is the spline's, not the travel bone's curve on every frame
+    motion, _ = rig_fill.model_motion(take)
+    guessed = engine.fill_motion(motion, take.known, "interpolation").root_positions
+    np.testing.assert_allclose(filled.motion.root_positions, guessed, atol=1e-9)
+    assert np.abs(filled.root_locations - take.chain_poses[0][1])[~keyed].max() > 1e-3
+
+
+def test_the_curves_through_fewer_keys_draw_the_travel_bones_location_through_them():
+    """What the model is weighed against where a bone above the root carries the travel: that bone's location
+    drawn through the keys left, as Blender would (the other bones above the root stay on every frame)."""
+    take = make_travelling_take()
+    every_twelfth = np.zeros_like(take.keyed)
+    every_twelfth[::12] = every_twelfth[-1] = True
+    _, curves = rig_fill.model_motion(take)
+    thinned = curves.through(slice(None), every_twelfth)
+    facing, travel = take.chain_poses[0]
+    drawn = replace(
+        drawn_through(take, every_twelfth),
+        chain_poses={0: (facing, fcurves.bezier_through_keys(travel, every_twelfth[:, 0]))},
+    )
+    _, expected = rig_fill.model_motion(drawn)
+    np.testing.assert_allclose(thinned.root_positions, expected.motion.root_positions, atol=1e-12)
+    np.testing.assert_allclose(thinned.local_quaternions, expected.motion.local_quaternions, atol=1e-12)
+    assert np.abs(thinned.root_positions - curves.motion.root_positions).max() > 1e-3
