@@ -221,7 +221,8 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
     plans = [plan] + [refill.plan for refill in refills]
     corrections = _corrections(model, plans, scale, progress)
     prior_frames = _prior_frames(model, motion)
-    bases = _bases_at_held_out_keys(refills, curves, scale)
+    ends = (False, False) if curves is None else guessed_ends(motion, known, curves, scale)
+    bases = _bases_at_held_out_keys(refills, curves, scale, ends)
     if not prior_frames:  # another body
         ramp_frames = _ramp_frames(motion, known, refills, corrections[1:], scale, bases)
         corrections = [
@@ -261,6 +262,7 @@ def _fill_with_model(model: MotionModel, motion: Motion, known: np.ndarray, curv
             scale,
             (curves.motion.root_positions, curves.motion.local_quaternions),
             (guess_roots, guess_quaternions),
+            ends,
         )
     filled_roots = base_roots + root_weight * (corrected_roots - base_roots)
     filled_quaternions = rotations.quaternion_slerp(base_quaternions, corrected_quaternions, pose_weight)
@@ -687,12 +689,43 @@ def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) ->
 LONGEST_GUESSED_GAP = 5
 
 
-def _curves_or_the_guess(known: np.ndarray, scale: float, curves, guess):
+def guessed_ends(motion: Motion, known: np.ndarray, curves: Curves, scale: float) -> tuple[bool, bool]:
+    """(first, last): whether the take's first (last) gaps take the first guess too, where short enough
+    (:func:`_curves_or_the_guess`): where, with the take's second (second to last) keyed frame left out, the
+    guess comes closer to it than the curves through the keys left (the mean distance of the joints). A take
+    that starts from rest is what the curves' flat handles fit; one cut from the middle of a motion (a game
+    cycle, a clip of a longer take) runs on through its first key, as the guess does."""
+    keyed = np.flatnonzero(known.all(axis=1))
+    if len(keyed) < 3:
+        return False, False
+
+    def joints_at(frame: int, roots: np.ndarray, quaternions: np.ndarray) -> np.ndarray:
+        window = slice(frame, frame + 1)
+        return forward_kinematics_quaternion(quaternions[window], roots[window], motion.skeleton)[1][0]
+
+    fits = []
+    for held_out in (keyed[1], keyed[-2]):
+        thinned = known.copy()
+        thinned[held_out] = False
+        guess = baselines.first_guess(motion.root_positions, motion.local_quaternions, thinned, scale)
+        drawn = curves.through(slice(None), thinned)
+        truth = joints_at(held_out, motion.root_positions, motion.local_quaternions)
+        guess_miss, curves_miss = (
+            np.linalg.norm(joints_at(held_out, *fill) - truth, axis=-1).mean()
+            for fill in (guess, (drawn.root_positions, drawn.local_quaternions))
+        )
+        fits.append(bool(guess_miss < curves_miss))
+    return fits[0], fits[1]
+
+
+def _curves_or_the_guess(known: np.ndarray, scale: float, curves, guess, ends=(False, False)):
     """(roots, quaternions): the curves', the guess's in gaps of at most LONGEST_GUESSED_GAP model frames
-    between a joint's inner keys (per joint; the root's by the root joint's gaps)."""
+    between a joint's inner keys (per joint; the root's by the root joint's gaps), and in its first (last)
+    gap too where ``ends`` says so (:func:`guessed_ends`)."""
     previous, following = baselines._previous_and_next_keys(known)
-    inner = (previous > following[0]) & (following < previous[-1])  # following[0]: each joint's first key
-    guessed = ~known & inner & (_gap_lengths_per_joint(known) <= LONGEST_GUESSED_GAP * scale)
+    after_first = (previous > following[0]) | (ends[0] & (previous >= 0))  # following[0]: each joint's first key
+    before_last = (following < previous[-1]) | (ends[1] & (following < len(known)))
+    guessed = ~known & after_first & before_last & (_gap_lengths_per_joint(known) <= LONGEST_GUESSED_GAP * scale)
     (curve_roots, curve_quaternions), (guess_roots, guess_quaternions) = curves, guess
     return (
         np.where(guessed[:, :1], guess_roots, curve_roots),
@@ -700,7 +733,7 @@ def _curves_or_the_guess(known: np.ndarray, scale: float, curves, guess):
     )
 
 
-def _bases_at_held_out_keys(refills, curves: Curves | None, scale: float):
+def _bases_at_held_out_keys(refills, curves: Curves | None, scale: float, ends=(False, False)):
     """Per refill, at the keys it left out, what the model is weighed against (:func:`_curves_or_the_guess`
     of the take's curves through the keys it kept and its first guess): (roots (N, 3), quaternions (N, J,
     4)); None without curves (the first guess is what the model is weighed against)."""
@@ -710,7 +743,11 @@ def _bases_at_held_out_keys(refills, curves: Curves | None, scale: float):
     for refill in refills:
         thinned, guess = curves.through(refill.frames, refill.plan.take.known), refill.plan.take
         roots, quaternions = _curves_or_the_guess(
-            guess.known, scale, (thinned.root_positions, thinned.local_quaternions), (guess.roots, guess.quaternions)
+            guess.known,
+            scale,
+            (thinned.root_positions, thinned.local_quaternions),
+            (guess.roots, guess.quaternions),
+            ends,
         )
         bases.append((roots[refill.held_out], quaternions[refill.held_out]))
     return bases

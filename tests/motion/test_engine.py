@@ -274,27 +274,34 @@ def test_the_model_is_weighed_against_the_curves_through_the_keys_left():
     np.testing.assert_allclose(filled.local_quaternions[unknown], curves.motion.local_quaternions[unknown], atol=1e-12)
 
 
-def test_in_short_gaps_between_inner_keys_the_guess_stands_in_for_the_curves():
+def test_in_short_gaps_the_guess_stands_in_for_the_curves_and_in_an_end_gap_where_it_fits_the_end():
     """Keyed every 4 frames (gaps of 3, at most LONGEST_GUESSED_GAP), a model with nothing to add leaves its
     first guess between the inner keys, where the guess is closer to motion than Blender's auto-clamped
-    curves, and the curves in the first and last gaps, whose flat end handles fit a take that starts and ends
-    at rest."""
+    curves; in the first and last gaps, the curves where the take starts or ends at rest (their flat end
+    handles fit it: with the key next to that end left out, the curves come closer to it), the guess where
+    the take runs on through its outermost key (the guess comes closer)."""
     motion = make_motion(num_frames=41)
+    quaternions, roots = motion.local_quaternions.copy(), motion.root_positions.copy()
+    quaternions[:9], roots[:9] = quaternions[9], roots[9]  # at rest up to frame 9, moving at the end
+    motion = Motion(motion.skeleton, roots, quaternions, motion.frame_time)
     known = every_kth_frame(41, 4, 4)
     curves = engine.BezierCurves(motion, known)
+    assert engine.guessed_ends(motion, known, curves, 1.0) == (False, True)
     filled = engine.fill_motion(motion, known, ShiftingModel(motion.skeleton, step=(0.0, 1e-6, 0.0)), curves)
     _, guess_quaternions = baselines.first_guess(motion.root_positions, motion.local_quaternions, known)
-    unknown = ~known[:, 0]
-    inner = unknown & (np.arange(41) > 4) & (np.arange(41) < 36)
-    ends = unknown & ~inner
+    frame, unknown = np.arange(41), ~known[:, 0]
+    inner, first, last = unknown & (frame > 4) & (frame < 36), unknown & (frame < 4), unknown & (frame > 36)
 
     def alignment(a, b):
         return np.abs((a * b).sum(-1)).min()
 
-    assert alignment(guess_quaternions[inner], curves.motion.local_quaternions[inner]) < 1.0 - 1e-6
-    assert alignment(filled.local_quaternions[inner], guess_quaternions[inner]) > 1.0 - 1e-12
-    assert alignment(guess_quaternions[ends], curves.motion.local_quaternions[ends]) < 1.0 - 1e-6
-    assert alignment(filled.local_quaternions[ends], curves.motion.local_quaternions[ends]) > 1.0 - 1e-12
+    for gap in (inner, last):
+        assert alignment(guess_quaternions[gap], curves.motion.local_quaternions[gap]) < 1.0 - 1e-6
+        assert alignment(filled.local_quaternions[gap], guess_quaternions[gap]) > 1.0 - 1e-12
+    assert alignment(filled.local_quaternions[first], curves.motion.local_quaternions[first]) > 1.0 - 1e-12
+    # moving at both ends (make_motion's sines), the guess takes both end gaps
+    moving = make_motion(num_frames=41)
+    assert engine.guessed_ends(moving, known, engine.BezierCurves(moving, known), 1.0) == (True, True)
 
 
 def test_a_take_at_four_times_the_models_rate_is_filled_at_the_models_rate():
