@@ -675,7 +675,12 @@ def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) ->
 # curves' flat handles at the outermost keys fit a take that starts and ends at rest, as mocap takes do
 # (there the guess, whose slope at such a key is the gap's own, misses by more: a wave's first gap 3.0x
 # Bezier's error at keys every 10 frames, a Quaternius walk's 1.27x; with those gaps guessed too, four rows
-# went above Bezier's, at most 1.002x, each in a last gap of one to five frames). On Bandai-Namco-1's test
+# went above Bezier's, at most 1.002x, each in a last gap of one to five frames), unless the take's own keys say
+# otherwise (:func:`guessed_ends`; session 32, the rig benchmark with the root-motion bone fix of the same session:
+# 17 rows moved by more than 0.5 %, 16 down, a 20-frame Mixamo run keyed every 5 frames 0.96x -> 0.77x Bezier's,
+# a HumanIK run at k = 20 0.79x -> 0.48x, one up, a Mixamo idle 0.768x -> 0.775x, none above Bezier's; guessed
+# whenever short, three rows went to 1.0007x-1.002x and the Bandai-Namco wave's eight from 0.83x to 0.86x at
+# k = 5). On Bandai-Namco-1's test
 # split, which that benchmark does not hold, alike (BN1-KEYS, scripts/bench_by_content.py's first-guess rows
 # weighted by their windows): the guess 0.47 L2P against Bezier's 0.54 at keys every 5 frames, 1.54 against
 # 1.53 at every 10. Leaning the curves towards the guess in longer gaps as far as the held-out keys show the
