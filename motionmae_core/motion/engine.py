@@ -690,7 +690,10 @@ def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) ->
 # 1.00x -> 1.04x Bezier's; on Rigify 1.03x and 1.05x at every 10; a Mixamo belly dance 1.025x at every 20).
 # Without evidence (session 26, keys every 10 and 20 frames): half the guess in those gaps took the third-party
 # median at k = 10 from 0.96x to 0.87x but the Bandai-Namco wave and its variants to 1.01x-1.03x; the guess kept
-# within a quarter of the turn between the gap's keys from the curves, 0.85x, the wave 1.03x-1.06x.
+# within a quarter of the turn between the gap's keys from the curves, 0.85x, the wave 1.03x-1.06x. Per take, the
+# guess in every inner gap where, with every other key held out, it misses them by less than 0.8x the curves' miss
+# (session 32): the third-party median at k = 10 0.868x -> 0.829x, but the Bandai-Namco wave on Rigify's FK and IK
+# controls 1.03x and 1.04x at k = 10 (at its held-out keys the guess's miss 0.61x the curves').
 LONGEST_GUESSED_GAP = 5
 
 
