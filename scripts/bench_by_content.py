@@ -26,7 +26,6 @@ from motionmae_core.app.cli import load_fill_model
 from motionmae_core.data import windows
 from motionmae_core.evaluation import benchmark
 from motionmae_core.evaluation.provenance import provenance_line
-from motionmae_core.motion import baselines
 
 FIRST_GUESS = "first_guess"
 
@@ -81,9 +80,8 @@ def main() -> None:
     if args.seen and dataset != "bandai1":
         parser.error("--seen names Bandai-Namco-1 contents")
     models = {Path(path).stem: load_fill_model(Path(path)) for path in args.model or [runtime.shipped_model_path()]}
-    methods = {FIRST_GUESS: lambda roots, rotations, known, skeleton: baselines.first_guess(roots, rotations, known)}
+    methods = {FIRST_GUESS: benchmark.first_guess_method()}
     methods.update({name: benchmark.engine_method(model) for name, model in models.items()})
-    column = "n" if args.protocol == "mib" else "k"
     scored = "train content, each scored as the test split" if args.seen else "test content"
     print(f"{args.data} ({dataset}), {args.protocol} protocol, L2P per {scored} (method / interpolation)")
     print(provenance_line())
@@ -92,16 +90,8 @@ def main() -> None:
             for path in train + files:
                 (Path(folder) / path.name).symlink_to(path.resolve())
             result = benchmark.run_benchmark(folder, args.protocol, methods, dataset, cache_dir=folder, progress=False)
-        scores = result.scores
-        labels = list(scores["interpolation"]["l2p"])
         print(f"\n{content}: {len(files)} files, {result.num_windows} windows")
-        print(f"{'':24}" + "".join(f"{column}={label:<14}" for label in labels))
-        for name in ("interpolation", *methods):
-            cells = []
-            for label in labels:
-                value, reference = scores[name]["l2p"][label], scores["interpolation"]["l2p"][label]
-                cells.append(f"{value:.3f} ({value / reference:.2f}x)".ljust(16))
-            print(f"{name:<24}" + "".join(cells))
+        print(benchmark.format_l2p_over_reference(result.scores, ["interpolation", *methods], args.protocol))
 
 
 if __name__ == "__main__":

@@ -25,7 +25,6 @@ from motionmae_core.app.cli import load_fill_model
 from motionmae_core.data import windows
 from motionmae_core.evaluation import benchmark
 from motionmae_core.evaluation.provenance import provenance_line
-from motionmae_core.motion import baselines
 
 FIRST_GUESS = "first_guess"
 
@@ -64,10 +63,9 @@ def main() -> None:
     dataset = windows.dataset_of(args.data)
     models = {Path(path).stem: load_fill_model(Path(path)) for path in args.model or [runtime.shipped_model_path()]}
     methods = benchmark.baseline_methods()
-    methods[FIRST_GUESS] = lambda roots, rotations, known, skeleton: baselines.first_guess(roots, rotations, known)
+    methods[FIRST_GUESS] = benchmark.first_guess_method()
     methods.update({name: benchmark.engine_method(model) for name, model in models.items()})
     statistics = windows.l2p_statistics(args.data, dataset, progress=False)
-    column = "n" if args.protocol == "mib" else "k"
     drawn_note = "all windows" if args.windows is None else f"{args.windows} windows per pace drawn with seed 0"
     print(f"{args.data} ({dataset}), {args.protocol} protocol on the test split played faster, {drawn_note};")
     print("L2P (method / interpolation), statistics of the train split at its own pace")
@@ -85,17 +83,12 @@ def main() -> None:
         test = drawn(test, args.windows)
         tasks = benchmark.PROTOCOLS[args.protocol]()
         scores = benchmark.evaluate(test, statistics, methods, tasks, progress=False)
-        labels = [task.label for task in tasks]
         print(f"\npace {pace:g}x: {len(test)} windows")
-        print(f"{'':24}" + "".join(f"{column}={label:<14}" for label in labels))
-        for name in methods:
-            if name == "zero_velocity":
-                continue
-            cells = []
-            for label in labels:
-                value, reference = scores[name]["l2p"][label], scores["interpolation"]["l2p"][label]
-                cells.append(f"{value:.3f} ({value / reference:.2f}x)".ljust(16))
-            print(f"{name:<24}" + "".join(cells))
+        print(
+            benchmark.format_l2p_over_reference(
+                scores, [name for name in methods if name != "zero_velocity"], args.protocol
+            )
+        )
 
 
 if __name__ == "__main__":

@@ -89,6 +89,11 @@ def baseline_methods() -> dict[str, Method]:
     }
 
 
+def first_guess_method() -> Method:
+    """The engine's first guess alone (the cubic through the keys that a model corrects)."""
+    return lambda root, local, known, skeleton: baselines.first_guess(root, local, known)
+
+
 def engine_method(model, frame_time: float = 1 / 30) -> Method:
     """A method that fills each window through the engine, as the add-on does."""
     from ..motion import engine
@@ -221,6 +226,19 @@ def format_table(result: BenchmarkResult) -> str:
             cells = [f"{value:.{_DECIMALS[metric]}f}" for value in values]
             ratios = [_ratio(value, reference.get(label)) for value, label in zip(values, labels, strict=True)]
             lines.append(f"{name:<{name_width}} | {_row(cells, 9)} | {_row(ratios, 6)}")
+    return "\n".join(lines)
+
+
+def format_l2p_over_reference(scores: dict, names, protocol: str) -> str:
+    """A compact L2P table (``scores`` as :attr:`BenchmarkResult.scores`): a header of the task labels, then per
+    method in ``names`` each label's L2P and its ratio to REFERENCE_METHOD's."""
+    reference = scores[REFERENCE_METHOD]["l2p"]
+    lines = [f"{'':24}" + "".join(f"{_COLUMN_NAMES[protocol]}={label:<14}" for label in reference)]
+    for name in names:
+        cells = [
+            f"{value:.3f} ({value / reference[label]:.2f}x)".ljust(16) for label, value in scores[name]["l2p"].items()
+        ]
+        lines.append(f"{name:<24}" + "".join(cells))
     return "\n".join(lines)
 
 

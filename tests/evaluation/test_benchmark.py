@@ -179,3 +179,14 @@ def test_bench_command_errors_are_clear(tmp_path):
     assert "model.pt" in run.output + str(run.exception)
     empty = CliRunner().invoke(main, ["bench", "--data", str(tmp_path)])
     assert empty.exit_code != 0 and "no .bvh files" in empty.output
+
+
+def test_the_compact_l2p_table_gives_each_value_and_its_ratio_to_interpolation():
+    scores = {
+        "interpolation": {"l2p": {5: 2.0, 15: 4.0}},
+        "model": {"l2p": {5: 1.0, 15: 3.0}},
+    }
+    header, *rows = benchmark.format_l2p_over_reference(scores, ["interpolation", "model"], "mib").split("\n")
+    assert header.split() == ["n=5", "n=15"]
+    assert rows[0].split() == ["interpolation", "2.000", "(1.00x)", "4.000", "(1.00x)"]
+    assert rows[1].split() == ["model", "1.000", "(0.50x)", "3.000", "(0.75x)"]
