@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ..motion import framing, rotations
+from ..motion import baselines, framing, rotations
 from ..motion.framing import CONTEXT_FRAMES, REFERENCE_FRAME
 from ..motion.skeleton import Skeleton, forward_kinematics_quaternion
 
@@ -226,19 +226,9 @@ def played_faster(clips: Clips, speed: float) -> Clips:
         times = np.arange(0.0, length - 1 + 1e-9, speed)
         sources.append(first + times)
         lengths.append(len(times))
-    time = np.concatenate(sources)
-    before = np.floor(time).astype(np.int64)
-    after = np.minimum(before + 1, len(clips.root_positions) - 1)
-    weight = (time - before)[:, None]
-    roots = (1.0 - weight) * clips.root_positions[before] + weight * clips.root_positions[after]
-    quaternions = (1.0 - weight[..., None]) * clips.local_quaternions[before] + weight[
-        ..., None
-    ] * clips.local_quaternions[after]
+    roots, quaternions = baselines.resample(clips.root_positions, clips.local_quaternions, np.concatenate(sources))
     return dataclasses.replace(
-        clips,
-        lengths=np.array(lengths, dtype=np.int64),
-        root_positions=roots,
-        local_quaternions=rotations.normalize_quaternion(quaternions),
+        clips, lengths=np.array(lengths, dtype=np.int64), root_positions=roots, local_quaternions=quaternions
     )
 
 

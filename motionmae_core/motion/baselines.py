@@ -37,6 +37,18 @@ def _gather_frames(values: np.ndarray, frame_index: np.ndarray, time_axis: int) 
     return np.take_along_axis(values, np.expand_dims(frame_index, -1), axis=time_axis)
 
 
+def resample(root_positions: np.ndarray, local_quaternions: np.ndarray, frames: np.ndarray):
+    """Values at fractional ``frames`` (N,) by linear interpolation of positions and normalised
+    interpolation of quaternions (which must be sign-continuous, as the first guess's are)."""
+    last = len(root_positions) - 1
+    before = np.clip(np.floor(frames).astype(np.int64), 0, last)
+    after = np.minimum(before + 1, last)
+    weight = np.clip(frames - before, 0.0, 1.0)[:, None]
+    roots = (1.0 - weight) * root_positions[before] + weight * root_positions[after]
+    quaternions = (1.0 - weight[..., None]) * local_quaternions[before] + weight[..., None] * local_quaternions[after]
+    return roots, rotations.normalize_quaternion(quaternions)
+
+
 def interpolate_between_keys(
     root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -305,7 +305,7 @@ def _change_to_the_guess(plan: _WindowPlan, filled, scale: float, skeleton: Skel
     at_model_rate, take = plan.at_model_rate, plan.take
     step, turn = _difference(at_model_rate.roots, at_model_rate.quaternions, *filled, at_model_rate.known)
     if scale != 1.0:
-        step, turn = _resample(step, turn, np.arange(len(take.known)) / scale)
+        step, turn = baselines.resample(step, turn, np.arange(len(take.known)) / scale)
         unchanged = ~_correctable(take.known, scale)
         step = np.where(unchanged[:, :1], 0.0, step)
         turn = np.where(unchanged[..., None], [1.0, 0.0, 0.0, 0.0], turn)
@@ -393,7 +393,7 @@ def _at_model_rate(model, take: _Guess, scale: float) -> _Guess:
     source = _keys_at_model_rate(take.known, scale)
     model_known = source >= 0
     model_times = np.arange(len(source)) * scale
-    resampled_roots, resampled_quaternions = _resample(take.roots, take.quaternions, model_times)
+    resampled_roots, resampled_quaternions = baselines.resample(take.roots, take.quaternions, model_times)
     model_roots = np.where(model_known[:, :1], take.roots[np.maximum(source[:, 0], 0)], resampled_roots)
     model_quaternions = np.where(
         model_known[..., None],
@@ -449,18 +449,6 @@ def _difference(guess_roots, guess_quaternions, filled_roots, filled_quaternions
     turn = rotations.standardize_quaternion(turn)  # the short way, so that turns interpolate
     step = filled_roots - guess_roots
     return np.where(known[:, :1], 0.0, step), np.where(known[..., None], [1.0, 0.0, 0.0, 0.0], turn)
-
-
-def _resample(root_positions: np.ndarray, local_quaternions: np.ndarray, frames: np.ndarray):
-    """Values at fractional ``frames`` (N,) by linear interpolation of positions and normalised
-    interpolation of quaternions (which must be sign-continuous, as the first guess's are)."""
-    last = len(root_positions) - 1
-    before = np.clip(np.floor(frames).astype(np.int64), 0, last)
-    after = np.minimum(before + 1, last)
-    weight = np.clip(frames - before, 0.0, 1.0)[:, None]
-    roots = (1.0 - weight) * root_positions[before] + weight * root_positions[after]
-    quaternions = (1.0 - weight[..., None]) * local_quaternions[before] + weight[..., None] * local_quaternions[after]
-    return roots, rotations.normalize_quaternion(quaternions)
 
 
 # Gaps of fewer frames than this (of the model's rate) keep the take's own cubic when the take is filled at
