@@ -681,7 +681,15 @@ def _held_out_refills(model, motion: Motion, known: np.ndarray, scale: float) ->
 # within a quarter of the turn between the gap's keys from the curves, 0.85x, the wave 1.03x-1.06x. Per take, the
 # guess in every inner gap where, with every other key held out, it misses them by less than 0.8x the curves' miss
 # (session 32): the third-party median at k = 10 0.868x -> 0.829x, but the Bandai-Namco wave on Rigify's FK and IK
-# controls 1.03x and 1.04x at k = 10 (at its held-out keys the guess's miss 0.61x the curves').
+# controls 1.03x and 1.04x at k = 10 (at its held-out keys the guess's miss 0.61x the curves'). Nor the root alone
+# (session 33): its guess in every inner gap, the rotations as here, took the third-party medians at k = 10 / 20 to
+# 0.829x / 0.971x but ten of their rows above Bezier's (a Quaternius walk 1.047x at k = 10, a Mixamo idle 1.044x at
+# k = 20), and the root's held-out ranking foretold neither those nor the gains. The held-out keys rank the guess
+# against the curves as the take's own gaps do on 30 of 41 third-party rows (rank correlation 0.65 over their
+# ratios), on 48 of 76 rows with the Bandai-Namco variants (0.23: on Rigify the wave's held-out keys favour the guess,
+# 0.51x-0.61x the curves' miss, where its own gaps do not, 1.00x-1.08x). Even choosing per row the best of the
+# guess, the curves and linear keys after the fact leaves the third-party median at k = 10 at 0.785x: what is left
+# to gain there is the model's.
 LONGEST_GUESSED_GAP = 5
 
 
