@@ -13,7 +13,14 @@ from __future__ import annotations
 
 import torch
 
-from ..motion.baselines import BEND_FRAMES, EXTRAPOLATION_DECAY
+from ..motion.baselines import (
+    BEND_FRAMES,
+    EXTRAPOLATION_DECAY,
+    HERMITE_GAP,
+    SECOND_DIFFERENCE,
+    SMOOTHEST_DEPARTURE,
+    SMOOTHEST_GAP,
+)
 from ..motion.framing import FACING_AXIS
 from . import rotations_torch
 
@@ -117,12 +124,74 @@ def cubic_between_keys(
     return positions, quaternions
 
 
+def smoothest_through_keys(values: torch.Tensor, keyed: torch.Tensor) -> torch.Tensor:
+    """:func:`motionmae_core.motion.baselines.smoothest_through_keys` in torch, on windows: values and
+    keyed (B, T, C) -> (B, T, C), each channel's least squared second differences through its keys (a
+    dense solve: a window is short)."""
+    frames = values.shape[1]
+    if frames < 3:
+        return values.clone()
+    rows = torch.arange(frames - 2, device=values.device)
+    difference = torch.zeros(frames - 2, frames, dtype=values.dtype, device=values.device)
+    for step, weight in enumerate(SECOND_DIFFERENCE.tolist()):
+        difference[rows, rows + step] = weight
+    fixed = (keyed | (keyed.sum(1, keepdim=True) < 2)).transpose(1, 2)  # (B, C, T)
+    identity = torch.eye(frames, dtype=values.dtype, device=values.device)
+    system = torch.where(fixed[..., None], identity, difference.T @ difference)
+    right = torch.where(fixed, values.transpose(1, 2), 0.0)[..., None]
+    return torch.linalg.solve(system, right)[..., 0].transpose(1, 2)
+
+
+def _angle_between(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return 2.0 * torch.arccos((a * b).sum(-1).abs().clamp(0.0, 1.0))
+
+
+def _trust(departure: torch.Tensor, key_distance: torch.Tensor) -> torch.Tensor:
+    """:func:`motionmae_core.motion.baselines._trust` in torch."""
+    return (1.0 - departure / (SMOOTHEST_DEPARTURE * key_distance).clamp_min(1e-12)).clamp(0.0, 1.0)
+
+
+def _smoothest_in_short_gaps(root_positions, local_quaternions, known, positions, quaternions):
+    """:func:`motionmae_core.motion.baselines._smoothest_in_short_gaps` in torch (at the model's rate)."""
+    frames = known.shape[1]
+    previous, following = previous_and_next_keys(known)
+    between = (previous >= 0) & (following < frames) & ~known
+    span = (following - previous).to(positions.dtype)
+    weight = ((HERMITE_GAP - span) / (HERMITE_GAP - SMOOTHEST_GAP)).clamp(0.0, 1.0)
+    weight = torch.where(between, weight, 0.0)
+    if not weight.any():
+        return positions, quaternions
+    latest = torch.where(previous >= 0, previous, following).clamp(0, frames - 1)
+    held = _frames_of(local_quaternions, latest)  # every frame its joint's latest key
+    keys = rotations_torch.remove_quaternion_sign_flips(held.transpose(0, 1)).transpose(0, 1)
+    channels = torch.cat([root_positions, keys.flatten(-2)], dim=-1)
+    keyed = torch.cat([known[..., :1].expand(*known.shape[:2], 3), known.repeat_interleave(4, dim=-1)], dim=-1)
+    smoothest = smoothest_through_keys(channels, keyed)
+    smoothest_quaternions = rotations_torch.normalize_quaternion(smoothest[..., 3:].reshape(quaternions.shape))
+    opposite = (smoothest_quaternions * quaternions).sum(-1, keepdim=True) < 0
+    smoothest_quaternions = torch.where(opposite, -smoothest_quaternions, smoothest_quaternions)
+    start, end = previous.clamp(0, frames - 1), following.clamp(0, frames - 1)
+    key_turn = _angle_between(_frames_of(local_quaternions, start), _frames_of(local_quaternions, end))
+    turn_weight = weight * _trust(_angle_between(smoothest_quaternions, quaternions), key_turn)
+    key_step = (_frames_of(root_positions, end[..., 0]) - _frames_of(root_positions, start[..., 0])).norm(dim=-1)
+    step_weight = weight[..., 0] * _trust((smoothest[..., :3] - positions).norm(dim=-1), key_step)
+    blended = rotations_torch.normalize_quaternion(
+        quaternions + turn_weight[..., None] * (smoothest_quaternions - quaternions)
+    )
+    quaternions = torch.where(turn_weight[..., None] > 0, blended, quaternions)
+    moved = positions + step_weight[..., None] * (smoothest[..., :3] - positions)
+    positions = torch.where(step_weight[..., None] > 0, moved, positions)
+    return positions, quaternions
+
+
 def first_guess(
     root_positions: torch.Tensor, local_quaternions: torch.Tensor, known: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`motionmae_core.motion.baselines.first_guess` in torch: the cubic between keys, and beyond a
-    joint's outermost keys the motion between its two outermost keys, slowing down."""
+    """:func:`motionmae_core.motion.baselines.first_guess` in torch: the cubic between keys, in short gaps
+    moved towards the smoothest curve through the keys, and beyond a joint's outermost keys the motion
+    between its two outermost keys, slowing down."""
     positions, quaternions = cubic_between_keys(root_positions, local_quaternions, known)
+    positions, quaternions = _smoothest_in_short_gaps(root_positions, local_quaternions, known, positions, quaternions)
     frames = known.shape[1]
     frame = torch.arange(frames, device=known.device)[:, None]
     previous, following = previous_and_next_keys(known)

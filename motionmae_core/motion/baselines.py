@@ -21,6 +21,23 @@ EXTRAPOLATION_DECAY = 0.8
 # worse than SLERP at gaps of 30-45 frames; bounded so, it ties SLERP there and keeps the 30 %
 # gain at 5).
 BEND_FRAMES = 12
+# Where keys are at most this many frames apart, the first guess between them moves from the cubic of
+# :func:`cubic_between_keys` towards the smoothest curve through the keys (:func:`smoothest_through_keys`);
+# from HERMITE_GAP on it is the cubic; between the two, the move shrinks linearly. The smoothest curve bends a
+# short gap as the keys around it curve, where the cubic knows only their slopes; in a long gap it carries that
+# curvature too far, and so it does in a short one where the motion changes faster than the keys follow (a
+# backflip keyed every 20 frames at 120 fps: 1.08x the cubic's error): it is trusted only as far as it keeps
+# near the cubic, all the way where they agree, not at all where it departs from it by SMOOTHEST_DEPARTURE of
+# the distance between the gap's keys (so the guess never departs from the cubic by more than a quarter of
+# that). Model-free, L2P over interpolation's on train windows (BN2 every 10th window, 507; BN1 every 3rd,
+# 110): in-betweening of 5 frames, the cubic 0.79x (BN2) and 0.81x (BN1), this 0.71x and 0.78x (the smoothest
+# curve untrusted, 0.60x and 0.65x); keys every 5 frames 0.70x and 0.68x, this 0.62x and 0.62x (0.55x, 0.56x);
+# gaps of 15 frames and more unchanged (the smoothest curve there 1.07x and 1.06x the cubic's 0.97x and 0.96x).
+SMOOTHEST_GAP = 6
+HERMITE_GAP = 10
+SMOOTHEST_DEPARTURE = 0.1
+# the second difference, whose squares summed over a curve's frames the smoothest curve through keys makes least
+SECOND_DIFFERENCE = np.array([1.0, -2.0, 1.0])
 
 
 def _previous_and_next_keys(known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -138,6 +155,96 @@ def cubic_between_keys(
     return positions, quaternions
 
 
+def smoothest_through_keys(values: np.ndarray, keyed: np.ndarray) -> np.ndarray:
+    """values (..., T, C) and keyed (..., T, C) -> (..., T, C): per channel, the curve through its keyed
+    values whose squared second differences sum to the least (a natural cubic spline in frames: a cubic
+    between keys whose acceleration runs on continuously through them; straight beyond the outermost keys).
+    A channel with fewer than two keys comes back as given."""
+    values = np.asarray(values, dtype=np.float64)
+    num_frames = values.shape[-2]
+    if num_frames < 3:
+        return values.copy()
+    columns = np.moveaxis(values, -2, 0).reshape(num_frames, -1)
+    fixed = np.moveaxis(np.broadcast_to(keyed, values.shape), -2, 0).reshape(num_frames, -1)
+    fixed = fixed | (fixed.sum(axis=0) < 2)
+    band = np.zeros((num_frames, 5))  # the normal equations' rows, as offsets -2..2 from the diagonal
+    for a in range(3):
+        for b in range(3):
+            band[a : num_frames - 2 + a, 2 + b - a] += SECOND_DIFFERENCE[a] * SECOND_DIFFERENCE[b]
+    identity_row = np.array([0.0, 0.0, 1.0, 0.0, 0.0])
+    band = np.where(fixed[:, None, :], identity_row[None, :, None], band[:, :, None])
+    solved = _solve_pentadiagonal(band, np.where(fixed, columns, 0.0))
+    return np.moveaxis(solved.reshape(num_frames, *values.shape[:-2], values.shape[-1]), 0, -2)
+
+
+def _solve_pentadiagonal(band: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """band (T, 5, C): each column's rows as offsets -2..2 from the diagonal, right (T, C) -> the solution
+    (T, C), by elimination without pivoting: the rows of free values are normal equations of a positive
+    definite problem and those of fixed values the identity, so every pivot is positive."""
+    band, right = band.copy(), right.copy()
+    num_frames = len(right)
+    for frame in range(num_frames):
+        for below in (1, 2)[: num_frames - 1 - frame]:
+            factor = band[frame + below, 2 - below] / band[frame, 2]
+            band[frame + below, 2 - below : 5 - below] -= factor * band[frame, 2:]
+            right[frame + below] -= factor * right[frame]
+    solution = np.zeros_like(right)
+    for frame in range(num_frames - 1, -1, -1):
+        ahead = right[frame] - band[frame, 3] * solution[min(frame + 1, num_frames - 1)]
+        if frame + 2 < num_frames:
+            ahead -= band[frame, 4] * solution[frame + 2]
+        solution[frame] = ahead / band[frame, 2]
+    return solution
+
+
+def _smoothest_in_short_gaps(root_positions, local_quaternions, known, positions, quaternions, frame_scale: float):
+    """The cubic guess (``positions``, ``quaternions``) moved towards the smoothest curve through the keys
+    in gaps shorter than :data:`HERMITE_GAP` frames of the model's rate, fully in those of at most
+    :data:`SMOOTHEST_GAP`, as far as that curve keeps near it (:data:`SMOOTHEST_DEPARTURE`); rotations as
+    quaternion components, made sign-continuous along each joint's keys."""
+    num_frames = known.shape[-2]
+    previous, following = _previous_and_next_keys(known)
+    between = (previous >= 0) & (following < num_frames) & ~known
+    span = (following - previous) / frame_scale
+    weight = np.where(between, np.clip((HERMITE_GAP - span) / (HERMITE_GAP - SMOOTHEST_GAP), 0.0, 1.0), 0.0)
+    if not weight.any():
+        return positions, quaternions
+    # every frame holds its joint's latest key (the first before it), so that the keys' signs follow one another
+    latest = np.clip(np.where(previous >= 0, previous, following), 0, num_frames - 1)
+    held = np.moveaxis(_gather_frames(local_quaternions, latest, -3), -3, 0)
+    keys = np.moveaxis(rotations.remove_quaternion_sign_flips(held), 0, -3)
+    channels = np.concatenate([root_positions, keys.reshape(*keys.shape[:-2], -1)], axis=-1)
+    keyed = np.concatenate([np.repeat(known[..., :1], 3, axis=-1), np.repeat(known, 4, axis=-1)], axis=-1)
+    smoothest = smoothest_through_keys(channels, keyed)
+    smoothest_quaternions = rotations.normalize_quaternion(smoothest[..., 3:].reshape(quaternions.shape))
+    smoothest_quaternions *= np.where((smoothest_quaternions * quaternions).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+    start, end = np.clip(previous, 0, num_frames - 1), np.clip(following, 0, num_frames - 1)
+    key_turn = _angle_between(_gather_frames(local_quaternions, start, -3), _gather_frames(local_quaternions, end, -3))
+    turn_weight = _trust(_angle_between(smoothest_quaternions, quaternions), key_turn)
+    key_step = np.linalg.norm(
+        _gather_frames(root_positions, end[..., 0], -2) - _gather_frames(root_positions, start[..., 0], -2), axis=-1
+    )
+    step_weight = _trust(np.linalg.norm(smoothest[..., :3] - positions, axis=-1), key_step)
+    turn_weight, step_weight = weight * turn_weight, weight[..., 0] * step_weight
+    blended = rotations.normalize_quaternion(
+        quaternions + turn_weight[..., None] * (smoothest_quaternions - quaternions)
+    )
+    quaternions = np.where(turn_weight[..., None] > 0, blended, quaternions)
+    moved = positions + step_weight[..., None] * (smoothest[..., :3] - positions)
+    positions = np.where(step_weight[..., None] > 0, moved, positions)
+    return positions, quaternions
+
+
+def _angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return 2.0 * np.arccos(np.clip(np.abs((a * b).sum(-1)), 0.0, 1.0))
+
+
+def _trust(departure: np.ndarray, key_distance: np.ndarray) -> np.ndarray:
+    """1 where the smoothest curve keeps to the cubic, falling to 0 where it departs from it by
+    :data:`SMOOTHEST_DEPARTURE` of the distance between the gap's keys."""
+    return np.clip(1.0 - departure / np.maximum(SMOOTHEST_DEPARTURE * key_distance, 1e-12), 0.0, 1.0)
+
+
 def _damped_frames(frames_beyond: np.ndarray, decay: float) -> np.ndarray:
     """How many frames of the last key's velocity a frame ``frames_beyond`` past it has moved by."""
     return decay * (1.0 - decay**frames_beyond) / (1.0 - decay)
@@ -146,12 +253,16 @@ def _damped_frames(frames_beyond: np.ndarray, decay: float) -> np.ndarray:
 def first_guess(
     root_positions: np.ndarray, local_quaternions: np.ndarray, known: np.ndarray, frame_scale: float = 1.0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The guess a model corrects: :func:`cubic_between_keys` between keys; after a joint's
+    """The guess a model corrects: :func:`cubic_between_keys` between keys, in short gaps moved towards the
+    smoothest curve through the keys (:data:`SMOOTHEST_GAP`); after a joint's
     last key (before its first) the motion between its two outermost keys goes on, slowing by
     :data:`EXTRAPOLATION_DECAY` per frame (of the model's rate: see :func:`cubic_between_keys` for
     ``frame_scale``), so that a prediction starts from moving poses. A joint with a single key holds it."""
     positions, quaternions = cubic_between_keys(root_positions, local_quaternions, known, frame_scale)
     known = np.asarray(known, dtype=bool)
+    positions, quaternions = _smoothest_in_short_gaps(
+        root_positions, local_quaternions, known, positions, quaternions, frame_scale
+    )
     num_frames = known.shape[-2]
     frame = np.arange(num_frames)[:, None]
     previous, following = _previous_and_next_keys(known)

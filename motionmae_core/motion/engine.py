@@ -3,9 +3,9 @@
 In-betweening, keyframe infill and prediction are all just a "known" mask
 (frames x joints) over a clip. ``fill_motion`` runs a baseline or a model
 over it; a model sees the clip, first filled by a cubic curve between the
-keys and damped extrapolation beyond them (the guess the model corrects,
-:func:`.baselines.first_guess`), in overlapping windows of its own
-length, each put in the canonical frame of that guess (:mod:`.framing`), and
+keys (in short gaps the smoothest curve through them) and damped extrapolation
+beyond them (the guess the model corrects, :func:`.baselines.first_guess`), in
+overlapping windows of its own length, each put in the canonical frame of that guess (:mod:`.framing`), and
 the windows are blended where they overlap. Known values come back bit-identical.
 
 What the model changes in the guess is kept only as far as the take supports it:

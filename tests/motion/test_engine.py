@@ -63,8 +63,9 @@ def test_model_windows_are_framed_and_blended_consistently():
 def test_first_guess_continues_the_motion_beyond_the_outermost_keys():
     """A joint turning at a steady rate, a root moving at a steady speed, keys at frames 10, 14, 20, 24:
     beyond the keys the guess goes on at the rate between the two outermost keys, slowing by the decay
-    per frame; between the keys it is interpolation (the cubic of a steady motion); a joint with one
-    key holds it."""
+    per frame; between the keys it is interpolation (the cubic of a steady motion; the smoothest curve through
+    the keys, of quaternion components, is steady to 1e-4 radians in these short gaps); a joint with one key
+    holds it."""
     frames, rate = 40, np.array([0.0, 0.05, 0.0])
     quaternions = np.tile(rotations.axis_angle_to_quaternion(rate * np.arange(frames)[:, None])[:, None], (1, 2, 1))
     root = np.stack([3.0 * np.arange(frames), np.full(frames, 90.0), np.zeros(frames)], -1)
@@ -81,10 +82,11 @@ def test_first_guess_continues_the_motion_beyond_the_outermost_keys():
     inside = slice(10, 25)
     expected_angle = np.where(beyond > 0, 0.05 * (anchor + sign * travelled), 0.05 * np.arange(frames))
     angle = rotations.quaternion_to_axis_angle(guess_quaternions[:, 0])[:, 1]
-    np.testing.assert_allclose(angle, expected_angle, atol=1e-9)
+    np.testing.assert_allclose(angle, expected_angle, atol=1e-4)
+    np.testing.assert_allclose(angle[beyond > 0], expected_angle[beyond > 0], atol=1e-9)
     np.testing.assert_allclose(guess_root[:, 0], np.where(beyond > 0, 3.0 * (anchor + sign * travelled), root[:, 0]))
     _, interpolated = baselines.interpolate_between_keys(root, quaternions, known)
-    np.testing.assert_allclose(guess_quaternions[inside], interpolated[inside], atol=1e-12)
+    np.testing.assert_allclose(guess_quaternions[inside], interpolated[inside], atol=1e-4)
     np.testing.assert_allclose(guess_quaternions[:, 1], np.broadcast_to(quaternions[10, 1], (frames, 4)), atol=1e-12)
     assert travelled.max() < decay / (1 - decay)  # the motion comes to rest
 
@@ -134,6 +136,75 @@ def test_cubic_between_keys_bends_a_long_gap_as_much_as_one_of_bend_frames():
     assert overshoot(baselines.BEND_FRAMES // 2) == pytest.approx(full / 2)
     assert overshoot(baselines.BEND_FRAMES) == pytest.approx(full)
     assert overshoot(3 * baselines.BEND_FRAMES) == pytest.approx(full)
+
+
+def test_smoothest_through_keys_makes_the_squared_second_differences_least():
+    """Against the definition, solved as least squares: every channel through its own keys, a straight line
+    stays straight, a channel with one key comes back as given."""
+    rng = np.random.default_rng(3)
+    frames, channels = 30, 4
+    values = rng.normal(size=(2, frames, channels))
+    keyed = rng.random((2, frames, channels)) < 0.3
+    keyed[:, [0, -1]] = True
+    keyed[1, :, 3] = False
+    keyed[1, 12, 3] = True
+    smoothest = baselines.smoothest_through_keys(values, keyed)
+    second_difference = np.diff(np.eye(frames), 2, axis=0)
+    for window in range(2):
+        for channel in range(channels):
+            keys, curve = keyed[window, :, channel], values[window, :, channel]
+            if keys.sum() < 2:
+                np.testing.assert_array_equal(smoothest[window, :, channel], curve)
+                continue
+            free, _, _, _ = np.linalg.lstsq(
+                second_difference[:, ~keys], -second_difference[:, keys] @ curve[keys], rcond=None
+            )
+            np.testing.assert_allclose(smoothest[window, ~keys, channel], free, atol=1e-9)
+            np.testing.assert_array_equal(smoothest[window, keys, channel], curve[keys])
+    line = np.tile(2.0 + 0.5 * np.arange(frames)[:, None], (1, channels))
+    np.testing.assert_allclose(baselines.smoothest_through_keys(line, keyed[0]), line, atol=1e-9)
+
+
+def test_the_first_guess_is_the_smoothest_curve_in_short_gaps_and_the_cubic_in_long_ones(monkeypatch):
+    """A root accelerating and a joint speeding up its turn, keyed every 4th frame up to frame 40 and every
+    12th after: in the short gaps the guess moves from the cubic towards the smoothest curve through the keys,
+    closer to the motion, by at most a quarter of SMOOTHEST_DEPARTURE of the gap's key step, and trusted
+    without bound it is that curve; in the long gaps it is the cubic; with a model rate a quarter of the take's,
+    all gaps are short."""
+    frames = 77
+    t = np.arange(frames, dtype=float)
+    root = np.stack([0.1 * t**2 + 5 * np.sin(t / 6), np.full(frames, 90.0), np.zeros(frames)], -1)
+    quaternions = np.tile(
+        rotations.axis_angle_to_quaternion(0.0004 * t[:, None] ** 2 * np.array([0.0, 1.0, 0.0]))[:, None], (1, 2, 1)
+    )
+    known = np.zeros((frames, 2), dtype=bool)
+    known[0:41:4] = True
+    known[40::12] = True
+    short, long = np.arange(frames) < 40, np.arange(frames) > 40
+    inner = short & (np.arange(frames) > 4)  # past the first key, where the smoothest curve runs straight
+    keyed = np.repeat(known[:, :1], 3, axis=1)
+    smoothest_root = baselines.smoothest_through_keys(root, keyed)
+    cubic_root, cubic_quaternions = baselines.cubic_between_keys(root, quaternions, known)
+
+    guess_root, guess_quaternions = baselines.first_guess(root, quaternions, known)
+    key_step = np.abs(np.diff(root[known[:, 0], 0])).repeat(4)[:40]
+    departure = np.abs(guess_root - cubic_root)[short, 0]
+    assert departure.max() > 0 and np.all(departure <= baselines.SMOOTHEST_DEPARTURE / 4 * key_step + 1e-9)
+    assert np.abs(guess_root - root)[inner].mean() < 0.9 * np.abs(cubic_root - root)[inner].mean()
+    assert np.abs(guess_quaternions - quaternions)[inner].max() < np.abs(cubic_quaternions - quaternions)[inner].max()
+    np.testing.assert_array_equal(guess_root[long], cubic_root[long])
+    np.testing.assert_array_equal(guess_quaternions[long], cubic_quaternions[long])
+
+    monkeypatch.setattr(baselines, "SMOOTHEST_DEPARTURE", 1e12)
+    trusted_root, trusted_quaternions = baselines.first_guess(root, quaternions, known)
+    np.testing.assert_allclose(trusted_root[short], smoothest_root[short], atol=1e-9)
+    assert np.abs(trusted_root - root)[inner].max() < 0.6 * np.abs(cubic_root - root)[inner].max()
+    assert (
+        np.abs(trusted_quaternions - quaternions)[inner].max()
+        < 0.5 * np.abs(cubic_quaternions - quaternions)[inner].max()
+    )
+    at_a_quarter_rate, _ = baselines.first_guess(root, quaternions, known, frame_scale=4.0)
+    np.testing.assert_allclose(at_a_quarter_rate, smoothest_root, atol=1e-9)
 
 
 class RecordingModel(EchoModel):
