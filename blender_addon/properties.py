@@ -18,7 +18,8 @@ class MotionMAESettings(bpy.types.PropertyGroup):
                 "INTERPOLATION",
                 "Spline Interpolation",
                 "A cubic through each bone's keys (its rotation, and the root's location), running on through "
-                "a key as the motion does; works on any rig, no bone map needed; Predict Continuation carries "
+                "a key as the motion does, where keys are close as smooth as they allow; works on any rig, no "
+                "bone map needed; Predict Continuation carries "
                 "the last keys' motion on, slowing to a stop",
             ),
         ),

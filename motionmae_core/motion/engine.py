@@ -49,7 +49,7 @@ def _spline(root_positions, local_quaternions, known, frame_time):
 
 
 # Each baseline: (root positions, local quaternions, known, seconds per frame) -> (root positions, quaternions).
-# "spline" is what the add-on offers without a model: on the rig benchmark's third-party clips 0.76x / 0.79x /
+# "spline" is what the add-on offers without a model: on the rig benchmark's third-party clips 0.75x / 0.77x /
 # 0.90x the error of Blender's Bezier keys at keys every 5 / 10 / 20 frames (medians), where "interpolation"
 # (the LAFAN1 baseline) is 1.15x / 1.06x / 1.00x.
 BASELINES = {
