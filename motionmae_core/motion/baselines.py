@@ -172,28 +172,32 @@ def smoothest_through_keys(values: np.ndarray, keyed: np.ndarray) -> np.ndarray:
         for b in range(3):
             band[a : num_frames - 2 + a, 2 + b - a] += SECOND_DIFFERENCE[a] * SECOND_DIFFERENCE[b]
     identity_row = np.array([0.0, 0.0, 1.0, 0.0, 0.0])
-    band = np.where(fixed[:, None, :], identity_row[None, :, None], band[:, :, None])
-    solved = _solve_pentadiagonal(band, np.where(fixed, columns, 0.0))
+    # channels keyed alike (a joint's four quaternion components, a take's joints keyed together) share one system
+    patterns, pattern_of_column = np.unique(fixed, axis=1, return_inverse=True)
+    band = np.where(patterns[:, None, :], identity_row[None, :, None], band[:, :, None])
+    solved = _solve_pentadiagonal(band, np.where(fixed, columns, 0.0), pattern_of_column.ravel())
     return np.moveaxis(solved.reshape(num_frames, *values.shape[:-2], values.shape[-1]), 0, -2)
 
 
-def _solve_pentadiagonal(band: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """band (T, 5, C): each column's rows as offsets -2..2 from the diagonal, right (T, C) -> the solution
-    (T, C), by elimination without pivoting: the rows of free values are normal equations of a positive
-    definite problem and those of fixed values the identity, so every pivot is positive."""
+def _solve_pentadiagonal(band: np.ndarray, right: np.ndarray, system_of_column: np.ndarray) -> np.ndarray:
+    """band (T, 5, S): S systems' rows as offsets -2..2 from the diagonal; right (T, C), column c solved by
+    system ``system_of_column[c]`` -> the solution (T, C), by elimination without pivoting: the rows of free
+    values are normal equations of a positive definite problem and those of fixed values the identity, so
+    every pivot is positive."""
     band, right = band.copy(), right.copy()
     num_frames = len(right)
     for frame in range(num_frames):
         for below in (1, 2)[: num_frames - 1 - frame]:
             factor = band[frame + below, 2 - below] / band[frame, 2]
             band[frame + below, 2 - below : 5 - below] -= factor * band[frame, 2:]
-            right[frame + below] -= factor * right[frame]
+            right[frame + below] -= factor[system_of_column] * right[frame]
     solution = np.zeros_like(right)
     for frame in range(num_frames - 1, -1, -1):
-        ahead = right[frame] - band[frame, 3] * solution[min(frame + 1, num_frames - 1)]
+        row = band[frame][:, system_of_column]
+        ahead = right[frame] - row[3] * solution[min(frame + 1, num_frames - 1)]
         if frame + 2 < num_frames:
-            ahead -= band[frame, 4] * solution[frame + 2]
-        solution[frame] = ahead / band[frame, 2]
+            ahead -= row[4] * solution[frame + 2]
+        solution[frame] = ahead / row[2]
     return solution
 
 
