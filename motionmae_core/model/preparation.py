@@ -142,10 +142,6 @@ def smoothest_through_keys(values: torch.Tensor, keyed: torch.Tensor) -> torch.T
     return torch.linalg.solve(system, right)[..., 0].transpose(1, 2)
 
 
-def _angle_between(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    return 2.0 * torch.arccos((a * b).sum(-1).abs().clamp(0.0, 1.0))
-
-
 def _trust(departure: torch.Tensor, key_distance: torch.Tensor) -> torch.Tensor:
     """:func:`motionmae_core.motion.baselines._trust` in torch."""
     return (1.0 - departure / (SMOOTHEST_DEPARTURE * key_distance).clamp_min(1e-12)).clamp(0.0, 1.0)
@@ -171,8 +167,12 @@ def _smoothest_in_short_gaps(root_positions, local_quaternions, known, positions
     opposite = (smoothest_quaternions * quaternions).sum(-1, keepdim=True) < 0
     smoothest_quaternions = torch.where(opposite, -smoothest_quaternions, smoothest_quaternions)
     start, end = previous.clamp(0, frames - 1), following.clamp(0, frames - 1)
-    key_turn = _angle_between(_frames_of(local_quaternions, start), _frames_of(local_quaternions, end))
-    turn_weight = weight * _trust(_angle_between(smoothest_quaternions, quaternions), key_turn)
+    key_turn = rotations_torch.quaternion_angle_between(
+        _frames_of(local_quaternions, start), _frames_of(local_quaternions, end)
+    )
+    turn_weight = weight * _trust(
+        rotations_torch.quaternion_angle_between(smoothest_quaternions, quaternions), key_turn
+    )
     key_step = (_frames_of(root_positions, end[..., 0]) - _frames_of(root_positions, start[..., 0])).norm(dim=-1)
     step_weight = weight[..., 0] * _trust((smoothest[..., :3] - positions).norm(dim=-1), key_step)
     blended = rotations_torch.normalize_quaternion(

@@ -105,6 +105,11 @@ def quaternion_invert(quaternions: torch.Tensor) -> torch.Tensor:
     return q * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=q.dtype, device=q.device)
 
 
+def quaternion_angle_between(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Unit quaternions (..., 4) and (..., 4) -> (...) the angle in radians of the turn from one to the other."""
+    return 2.0 * torch.arccos((a * b).sum(-1).abs().clamp(0.0, 1.0))
+
+
 def quaternion_apply(quaternions: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     """Rotates points (..., 3) by unit quaternions (..., 4)."""
     q = torch.as_tensor(quaternions)

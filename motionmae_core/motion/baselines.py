@@ -223,8 +223,10 @@ def _smoothest_in_short_gaps(root_positions, local_quaternions, known, positions
     smoothest_quaternions = rotations.normalize_quaternion(smoothest[..., 3:].reshape(quaternions.shape))
     smoothest_quaternions *= np.where((smoothest_quaternions * quaternions).sum(-1, keepdims=True) < 0, -1.0, 1.0)
     start, end = np.clip(previous, 0, num_frames - 1), np.clip(following, 0, num_frames - 1)
-    key_turn = _angle_between(_gather_frames(local_quaternions, start, -3), _gather_frames(local_quaternions, end, -3))
-    turn_weight = _trust(_angle_between(smoothest_quaternions, quaternions), key_turn)
+    key_turn = rotations.quaternion_angle_between(
+        _gather_frames(local_quaternions, start, -3), _gather_frames(local_quaternions, end, -3)
+    )
+    turn_weight = _trust(rotations.quaternion_angle_between(smoothest_quaternions, quaternions), key_turn)
     key_step = np.linalg.norm(
         _gather_frames(root_positions, end[..., 0], -2) - _gather_frames(root_positions, start[..., 0], -2), axis=-1
     )
@@ -237,10 +239,6 @@ def _smoothest_in_short_gaps(root_positions, local_quaternions, known, positions
     moved = positions + step_weight[..., None] * (smoothest[..., :3] - positions)
     positions = np.where(step_weight[..., None] > 0, moved, positions)
     return positions, quaternions
-
-
-def _angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return 2.0 * np.arccos(np.clip(np.abs((a * b).sum(-1)), 0.0, 1.0))
 
 
 def _trust(departure: np.ndarray, key_distance: np.ndarray) -> np.ndarray:

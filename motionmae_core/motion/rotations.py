@@ -105,6 +105,11 @@ def quaternion_invert(quaternions: np.ndarray) -> np.ndarray:
     return q * np.array([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
 
 
+def quaternion_angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) and (..., 4) -> (...) the angle in radians of the turn from one to the other."""
+    return 2.0 * np.arccos(np.clip(np.abs((a * b).sum(-1)), 0.0, 1.0))
+
+
 def quaternion_apply(quaternions: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Rotates points (..., 3) by unit quaternions (..., 4)."""
     q = np.asarray(quaternions)

@@ -40,8 +40,7 @@ UNCHANGED = 1e-12
 
 def one_frame_turns(quaternions: np.ndarray) -> np.ndarray:
     """(T - 1, ...) degrees each rotation (T, ..., 4) turns by from one frame to the next."""
-    dot = np.abs((quaternions[1:] * quaternions[:-1]).sum(-1))
-    return np.degrees(2.0 * np.arccos(np.clip(dot, 0.0, 1.0)))
+    return np.degrees(rotations.quaternion_angle_between(quaternions[1:], quaternions[:-1]))
 
 
 def without_new_snaps(

@@ -85,6 +85,18 @@ def test_quaternion_algebra(quaternions):
     )
 
 
+def test_quaternion_angle_between_is_the_turn_whatever_the_signs(quaternions):
+    """The angle of the axis-angle turn from one rotation to the other, the same for -q, in numpy and torch."""
+    rng = np.random.default_rng(1)
+    axis_angle = rng.normal(size=quaternions.shape[:-1] + (3,))
+    turned = R.quaternion_multiply(quaternions, R.axis_angle_to_quaternion(axis_angle))
+    angle = np.linalg.norm(R.quaternion_to_axis_angle(R.axis_angle_to_quaternion(axis_angle)), axis=-1)
+    np.testing.assert_allclose(R.quaternion_angle_between(quaternions, turned), angle, atol=1e-6)
+    np.testing.assert_allclose(R.quaternion_angle_between(quaternions, -turned), angle, atol=1e-6)
+    torch_angle = RT.quaternion_angle_between(torch.from_numpy(quaternions), torch.from_numpy(turned)).numpy()
+    np.testing.assert_allclose(torch_angle, angle, atol=1e-6)
+
+
 def test_slerp_endpoints_midpoint_and_shorter_arc():
     q0 = np.array([1.0, 0, 0, 0])
     q1 = R.axis_angle_to_quaternion(np.array([0, 0, np.pi / 2]))
